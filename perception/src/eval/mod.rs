@@ -24,6 +24,7 @@
 //! unmatched GT of its sample with the highest IoU), and BEV recall per GT length bucket.
 
 pub mod iou;
+pub mod mot;
 
 mod devkit;
 

@@ -1,0 +1,1 @@
+//! Tracking metrics (CLEAR MOT) for the vehicle class. Work in progress.

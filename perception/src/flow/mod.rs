@@ -1,0 +1,1 @@
+//! Scene flow between consecutive frames (ICP-Flow, Lin & Caesar 2024). Work in progress.

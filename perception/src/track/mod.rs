@@ -1,0 +1,1 @@
+//! Multi-object tracking (AB3DMOT / ImmortalTracker style). Work in progress.
