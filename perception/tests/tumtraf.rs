@@ -173,6 +173,7 @@ fn single_frame_discovery_against_the_human_labels() {
         clouds: vec![SensorCloud {
             sensor: 0,
             xyz_site: pcd.cloud.xyz.clone(),
+            origin_site: Some([0.0, 0.0, 0.0]),
         }],
     };
     let (objects, _) = d.process(&frame);

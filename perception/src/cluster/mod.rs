@@ -8,4 +8,4 @@ pub mod multiscale;
 pub mod synthetic;
 
 pub use dbscan::{ClusterError, Clustering, DbscanParams, NOISE, dbscan};
-pub use multiscale::{MultiScaleParams, ScaleCluster, multi_scale_clusters};
+pub use multiscale::{MultiScaleParams, ScaleCluster, Verdict, multi_scale_clusters};

@@ -7,11 +7,13 @@
 //! radius, so sparse or far objects that fell apart into fragments at the large scale are gathered at
 //! a smaller one.
 //!
-//! At each scale the remaining points are clustered; every cluster the caller's `accept` predicate
-//! passes (typically: fit a box, apply the vehicle dimension filter) is emitted and its points (core
-//! and border) are removed before the next scale. Rejected clusters stay in the pool, so their points
-//! get another chance with the larger radius of the next scale; after the last scale, whatever was not
-//! accepted is dropped.
+//! At each scale the remaining points are clustered and the caller's `judge` gives each cluster a
+//! [`Verdict`] (typically: fit a box, apply the vehicle dimension filter). Accepted clusters are
+//! emitted and their points (core and border) are removed before the next scale. Clusters to retry
+//! stay in the pool, so their points get another chance with the larger radius of the next scale;
+//! discarded clusters (recognised as something that is not an object, e.g. a see-through structure)
+//! leave the pool without being emitted, so their fragments cannot come back at a finer scale.
+//! After the last scale, whatever was not accepted is dropped.
 
 use super::dbscan::{ClusterError, DbscanParams, dbscan};
 
@@ -37,6 +39,28 @@ impl Default for MultiScaleParams {
     }
 }
 
+/// What the caller decides about one cluster at one scale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Emit it and remove its points.
+    Accept,
+    /// Leave its points for the next scale.
+    Retry,
+    /// Remove its points without emitting it.
+    Discard,
+}
+
+impl From<bool> for Verdict {
+    /// `true` accepts, `false` retries.
+    fn from(accepted: bool) -> Self {
+        if accepted {
+            Verdict::Accept
+        } else {
+            Verdict::Retry
+        }
+    }
+}
+
 /// One accepted cluster.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScaleCluster {
@@ -47,17 +71,18 @@ pub struct ScaleCluster {
 }
 
 /// Runs DBSCAN at each scale of `params` on the points of `subset` (all of `xyz` when `None`) that no
-/// earlier scale accepted. `accept(point_indices, scale_index)` decides for each cluster (its points
-/// ascending) whether it is kept. Output order: by scale, then by canonical DBSCAN label (lowest point
-/// index), so it is deterministic.
-pub fn multi_scale_clusters<F>(
+/// earlier scale accepted or discarded. `judge(point_indices, scale_index)` decides for each cluster
+/// (its points ascending); it may return a [`Verdict`] or a `bool` (accept / retry). Output order: by
+/// scale, then by canonical DBSCAN label (lowest point index), so it is deterministic.
+pub fn multi_scale_clusters<F, V>(
     xyz: &[[f32; 3]],
     subset: Option<&[u32]>,
     params: &MultiScaleParams,
-    mut accept: F,
+    mut judge: F,
 ) -> Result<Vec<ScaleCluster>, ClusterError>
 where
-    F: FnMut(&[u32], usize) -> bool,
+    F: FnMut(&[u32], usize) -> V,
+    V: Into<Verdict>,
 {
     let mut remaining: Vec<u32> = match subset {
         Some(s) => s.to_vec(),
@@ -77,10 +102,13 @@ where
         for members in clustering.members() {
             let mut points: Vec<u32> = members.iter().map(|&pos| remaining[pos as usize]).collect();
             points.sort_unstable();
-            if accept(&points, scale_index) {
+            let verdict = judge(&points, scale_index).into();
+            if verdict != Verdict::Retry {
                 for &pos in &members {
                     taken[pos as usize] = true;
                 }
+            }
+            if verdict == Verdict::Accept {
                 out.push(ScaleCluster {
                     scale_index,
                     point_indices: points,
@@ -156,6 +184,29 @@ mod tests {
         let sizes: Vec<usize> = got.iter().map(|c| c.point_indices.len()).collect();
         assert_eq!(sizes, vec![128, 16]);
         assert!(got.iter().all(|c| c.scale_index == 1));
+    }
+
+    #[test]
+    fn discarded_clusters_do_not_come_back_at_the_next_scale() {
+        let xyz = scene();
+        let params = MultiScaleParams {
+            eps_m: 1.0,
+            min_points: 4,
+            scales: vec![2.0, 1.0],
+        };
+        // Discard the first dense blob at scale 2, retry the rest: at scale 1 the second blob can no
+        // longer merge with the first, and the first never reappears.
+        let got = multi_scale_clusters(&xyz, None, &params, |pts, s| match (s, pts[0]) {
+            (0, 0) => Verdict::Discard,
+            (0, _) => Verdict::Retry,
+            _ => Verdict::Accept,
+        })
+        .unwrap();
+        let firsts: Vec<(usize, u32, usize)> = got
+            .iter()
+            .map(|c| (c.scale_index, c.point_indices[0], c.point_indices.len()))
+            .collect();
+        assert_eq!(firsts, vec![(1, 64, 64), (1, 128, 16)]);
     }
 
     #[test]

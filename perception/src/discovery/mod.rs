@@ -13,13 +13,15 @@
 //! Time is an argument (the frame's stamp); nothing here reads a clock.
 
 mod score;
+mod solidity;
 
 use std::collections::VecDeque;
 
 pub use score::{ScoreInputs, score};
+pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
-use crate::cluster::{DbscanParams, MultiScaleParams, dbscan, multi_scale_clusters};
+use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
 
 /// The points of one sensor in one synchronized frame, already in the site frame.
@@ -29,6 +31,9 @@ pub struct SensorCloud {
     pub sensor: u8,
     /// Points in the site frame, metres.
     pub xyz_site: Vec<[f32; 3]>,
+    /// The sensor's position in the site frame (the ray origin of its points), metres; `None` when
+    /// unknown, which disables the solidity check for its points.
+    pub origin_site: Option<[f32; 3]>,
 }
 
 /// One synchronized frame: the clouds of the sensors present (a sensor may be missing).
@@ -70,6 +75,8 @@ pub struct DiscoveryParams {
     pub ground: GroundParams,
     /// Points higher than this above the learned ground are ignored (tree crowns, facades), metres.
     pub max_object_height_m: f32,
+    /// The solidity check (rays must not pass under an object's own surface).
+    pub solidity: SolidityParams,
 }
 
 impl Default for DiscoveryParams {
@@ -87,6 +94,7 @@ impl Default for DiscoveryParams {
             filter: DimensionFilter::default(),
             ground: GroundParams::default(),
             max_object_height_m: 4.8,
+            solidity: SolidityParams::default(),
         }
     }
 }
@@ -134,6 +142,10 @@ pub struct FrameStats {
 struct WindowFrame {
     xyz: Vec<[f32; 3]>,
     sensor: Vec<u8>,
+    /// `(sensor, origin)` of the frame's sensors.
+    origins: Vec<(u8, Option<[f32; 3]>)>,
+    /// Per point: seen through (solidity check; empty when the check is off).
+    not_solid: Vec<bool>,
 }
 
 /// Streaming object discovery over synchronized frames.
@@ -220,6 +232,12 @@ impl Discoverer {
         let mut kept = WindowFrame {
             xyz: Vec::new(),
             sensor: Vec::new(),
+            origins: frame
+                .clouds
+                .iter()
+                .map(|c| (c.sensor, c.origin_site))
+                .collect(),
+            not_solid: Vec::new(),
         };
         for (p, s) in xyz.iter().zip(&sensor) {
             let Some(g) = ground.height_at(p[0], p[1]) else {
@@ -233,50 +251,83 @@ impl Discoverer {
                 kept.sensor.push(*s);
             }
         }
+        let sol = &self.params.solidity;
+        if sol.max_see_through_share < 1.0 {
+            let low = LowestPointMap::build(&kept.xyz, sol.cell_m);
+            let origins: Vec<Option<[f32; 3]>> = kept
+                .sensor
+                .iter()
+                .map(|&s| {
+                    kept.origins
+                        .iter()
+                        .find(|(t, _)| *t == s)
+                        .and_then(|(_, o)| *o)
+                })
+                .collect();
+            kept.not_solid = low.mark(&kept.xyz, &origins, sol);
+        }
         self.window.push_front(kept);
         self.window.truncate(self.params.window_frames.max(1));
 
         // Aggregate the window as it is (no motion compensation).
         let mut agg: Vec<[f32; 3]> = Vec::new();
         let mut tag: Vec<(u8, u8)> = Vec::new();
+        let mut not_solid: Vec<bool> = Vec::new();
         for (age, wf) in self.window.iter().enumerate() {
             agg.extend_from_slice(&wf.xyz);
             tag.extend(wf.sensor.iter().map(|&s| (age as u8, s)));
+            if wf.not_solid.len() == wf.xyz.len() {
+                not_solid.extend_from_slice(&wf.not_solid);
+            } else {
+                not_solid.extend(std::iter::repeat_n(false, wf.xyz.len()));
+            }
         }
         stats.window_points = agg.len() as u32;
         let ground_at = |c: &[f64; 3]| ground.height_at(c[0] as f32, c[1] as f32).map(f64::from);
-        let fit = |idx: &[u32]| -> Option<FittedBox> {
-            let (mut cx, mut cy) = (0.0_f64, 0.0_f64);
-            for &i in idx {
-                cx += f64::from(agg[i as usize][0]);
-                cy += f64::from(agg[i as usize][1]);
-            }
-            let n = idx.len().max(1) as f64;
-            let g = ground_at(&[cx / n, cy / n, 0.0]);
-            // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
-            // bounds are at most l + w on each side; the box spans ground to top.
+        // Fits and judges one cluster: `Discard` for a see-through structure (its fragments must not
+        // come back at a finer scale), `Retry` for anything else that is not a vehicle.
+        let fit = |idx: &[u32]| -> (Verdict, Option<FittedBox>) {
             let f = &self.params.filter;
             if idx.len() < f.min_points || idx.len() > f.max_points {
-                return None;
+                return (Verdict::Retry, None);
             }
+            let (mut cx, mut cy) = (0.0_f64, 0.0_f64);
             let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
             for &i in idx {
                 let p = agg[i as usize];
+                cx += f64::from(p[0]);
+                cy += f64::from(p[1]);
                 for k in 0..3 {
                     lo[k] = lo[k].min(p[k]);
                     hi[k] = hi[k].max(p[k]);
                 }
             }
+            let n = idx.len() as f64;
+            let g = ground_at(&[cx / n, cy / n, 0.0]);
+            // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
+            // bounds are at most l + w on each side; the box spans ground to top.
             let side_limit = (f.max_length_m + f.max_width_m) as f32;
             let top_above_ground = f64::from(hi[2]) - g.unwrap_or(f64::from(lo[2]));
             if hi[0] - lo[0] > side_limit
                 || hi[1] - lo[1] > side_limit
                 || top_above_ground > f.max_height_m
             {
-                return None;
+                return (Verdict::Retry, None);
             }
-            let b = fit_l_shape(&agg, idx, g, &self.params.lshape).ok()?;
-            self.params.filter.check(&b, idx.len()).ok().map(|()| b)
+            let sol = &self.params.solidity;
+            if sol.max_see_through_share < 1.0 {
+                let through = idx.iter().filter(|&&i| not_solid[i as usize]).count();
+                if through as f32 > sol.max_see_through_share * idx.len() as f32 {
+                    return (Verdict::Discard, None);
+                }
+            }
+            let Ok(b) = fit_l_shape(&agg, idx, g, &self.params.lshape) else {
+                return (Verdict::Retry, None);
+            };
+            match self.params.filter.check(&b, idx.len()) {
+                Ok(()) => (Verdict::Accept, Some(b)),
+                Err(_) => (Verdict::Retry, None),
+            }
         };
         let mut found: Vec<(Vec<u32>, FittedBox)> = Vec::new();
         match self.params.clusterer {
@@ -284,13 +335,11 @@ impl Discoverer {
                 let mut clusters = 0_u32;
                 let res = multi_scale_clusters(&agg, None, &self.params.multi_scale, |idx, _| {
                     clusters += 1;
-                    match fit(idx) {
-                        Some(b) => {
-                            found.push((idx.to_vec(), b));
-                            true
-                        }
-                        None => false,
+                    let (verdict, b) = fit(idx);
+                    if let Some(b) = b {
+                        found.push((idx.to_vec(), b));
                     }
+                    verdict
                 });
                 stats.clusters = clusters;
                 if res.is_err() {
@@ -302,7 +351,7 @@ impl Discoverer {
                     let members = c.members();
                     stats.clusters = members.len() as u32;
                     for m in members {
-                        if let Some(b) = fit(&m) {
+                        if let (_, Some(b)) = fit(&m) {
                             found.push((m, b));
                         }
                     }

@@ -62,6 +62,7 @@ fn frame(stamp_ns: i64, pts: Vec<[f32; 3]>) -> SyncFrame {
         clouds: vec![SensorCloud {
             sensor: 0,
             xyz_site: pts,
+            origin_site: None,
         }],
     }
 }

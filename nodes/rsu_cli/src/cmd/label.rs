@@ -232,7 +232,7 @@ impl FrameSource {
     }
 }
 
-fn to_frame(g: Group<Vec<[f32; 3]>>) -> SyncFrame {
+fn to_frame(g: Group<Vec<[f32; 3]>>, sensors: &[Sensor]) -> SyncFrame {
     SyncFrame {
         stamp_ns: g.stamp_ns,
         clouds: g
@@ -241,6 +241,10 @@ fn to_frame(g: Group<Vec<[f32; 3]>>) -> SyncFrame {
             .map(|(i, _, xyz)| SensorCloud {
                 sensor: i as u8,
                 xyz_site: xyz,
+                origin_site: sensors[i].site_from_sensor.map(|t| {
+                    let o = t.translation.vector;
+                    [o.x as f32, o.y as f32, o.z as f32]
+                }),
             })
             .collect(),
     }
@@ -280,7 +284,7 @@ fn for_each_frame(
             continue;
         };
         for g in sync.push(idx, stamp, xyz) {
-            each(to_frame(g))?;
+            each(to_frame(g, &src.sensors))?;
             done += 1;
             if max_frames.is_some_and(|n| done >= n) {
                 break 'outer;
@@ -292,7 +296,7 @@ fn for_each_frame(
             if max_frames.is_some_and(|n| done >= n) {
                 break;
             }
-            each(to_frame(g))?;
+            each(to_frame(g, &src.sensors))?;
             done += 1;
         }
     }
