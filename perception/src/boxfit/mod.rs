@@ -45,6 +45,11 @@ pub struct LShapeParams {
     pub criterion: Criterion,
     /// Heading search step, radians (> 0, at most pi/2); the default is 1 degree.
     pub angle_step_rad: f64,
+    /// BEV points closer than this grid (metres) count once in the heading search (0: every point).
+    /// A vertical face seen by many beams of one column projects to one BEV spot, so the search
+    /// runs on a few columns' worth of points instead of every return; the final extents use every
+    /// point. The default, 0.02 m, is below the sensor's range noise.
+    pub bev_dedup_m: f64,
 }
 
 impl Default for LShapeParams {
@@ -52,6 +57,7 @@ impl Default for LShapeParams {
         Self {
             criterion: Criterion::Closeness,
             angle_step_rad: 1f64.to_radians(),
+            bev_dedup_m: 0.02,
         }
     }
 }
@@ -175,6 +181,31 @@ fn cost(xy: &[[f64; 2]], c: f64, s: f64, criterion: Criterion) -> f64 {
     }
 }
 
+/// One point per occupied `grid_m` BEV cell (the first, in cell order), or `None` when the grid is
+/// off (`grid_m <= 0`) or would not shrink the set.
+fn bev_dedup(xy: &[[f64; 2]], grid_m: f64) -> Option<Vec<[f64; 2]>> {
+    if !(grid_m.is_finite() && grid_m > 0.0) || xy.len() < 16 {
+        return None;
+    }
+    let inv = 1.0 / grid_m;
+    let mut keyed: Vec<((i64, i64), usize)> = xy
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            (
+                ((p[0] * inv).floor() as i64, (p[1] * inv).floor() as i64),
+                i,
+            )
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.dedup_by_key(|k| k.0);
+    if keyed.len() == xy.len() {
+        return None;
+    }
+    Some(keyed.into_iter().map(|(_, i)| xy[i]).collect())
+}
+
 /// Fits an L-shape box to the points `indices` of `xyz`. `ground_z_m` is the local ground height under
 /// the cluster (its lowest point when `None`); the box spans from there to the highest point.
 ///
@@ -223,12 +254,14 @@ pub fn fit_l_shape(
         })
         .collect();
 
+    let search = bev_dedup(&xy, params.bev_dedup_m);
+    let search: &[[f64; 2]] = search.as_deref().unwrap_or(&xy);
     let steps = ((FRAC_PI_2 / step) - 1e-9).ceil().max(1.0) as usize;
     let mut best = (f64::INFINITY, 0.0f64);
     for k in 0..steps {
         let theta = k as f64 * step;
         let (s, c) = theta.sin_cos();
-        let v = cost(&xy, c, s, params.criterion);
+        let v = cost(search, c, s, params.criterion);
         if v < best.0 {
             best = (v, theta);
         }

@@ -163,6 +163,7 @@ fn coarser_angle_step_still_brackets_the_true_heading() {
     let params = LShapeParams {
         criterion: Criterion::Closeness,
         angle_step_rad: 5f64.to_radians(),
+        ..Default::default()
     };
     let b = fit_l_shape(&xyz, &idx(400), None, &params).unwrap();
     assert!(yaw_err(b.yaw, yaw) <= 2.5f64.to_radians() + 1e-9, "{b:?}");

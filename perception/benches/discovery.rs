@@ -1,0 +1,91 @@
+//! Object discovery per frame on the default simulated crossing (2 Ouster OS1-64 1024 x 10 Hz):
+//! ROI, ground model update and classification, window aggregation, multi-scale clustering,
+//! box fitting, the filters and the score, for 1- and 3-frame windows.
+//!
+//! `cargo bench -p rsu_perception --bench discovery`. The frames are simulated and moved into the
+//! site frame before timing; the ground model is learned over a warm-up; each iteration processes
+//! the next frame of a 40-frame loop (the stream a live node sees). The checksum (objects found)
+//! goes through `black_box`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rsu_perception::discovery::{Discoverer, DiscoveryParams, SensorCloud, SyncFrame};
+use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
+
+/// Frames simulated for the loop, and for the ground warm-up before it.
+const LOOP_FRAMES: usize = 40;
+const WARMUP_FRAMES: usize = 30;
+
+fn site_frames(n: usize) -> Vec<SyncFrame> {
+    let scenario = Scenario::load(DEFAULT_SCENARIO).expect("shipped scenario");
+    let mut sim = Simulator::new(scenario, DEFAULT_SEED).expect("simulator");
+    let site = sim.site();
+    (0..n)
+        .map(|_| {
+            let f = sim.next_frame();
+            let clouds = f
+                .sensors
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let iso = site.sensors[i].site_from_sensor();
+                    let xyz_site = s
+                        .cloud
+                        .xyz
+                        .iter()
+                        .map(|p| {
+                            let q = iso
+                                * nalgebra::Point3::new(
+                                    f64::from(p[0]),
+                                    f64::from(p[1]),
+                                    f64::from(p[2]),
+                                );
+                            [q.x as f32, q.y as f32, q.z as f32]
+                        })
+                        .collect();
+                    let o = iso.translation.vector;
+                    SensorCloud {
+                        sensor: i as u8,
+                        xyz_site,
+                        origin_site: Some([o.x as f32, o.y as f32, o.z as f32]),
+                    }
+                })
+                .collect();
+            SyncFrame {
+                stamp_ns: f.stamp_ns,
+                clouds,
+            }
+        })
+        .collect()
+}
+
+fn bench_discovery(c: &mut Criterion) {
+    let frames = site_frames(WARMUP_FRAMES + LOOP_FRAMES);
+    let (warmup, stream) = frames.split_at(WARMUP_FRAMES);
+    let mut group = c.benchmark_group("discovery_crossing_2x64x1024");
+    group.sample_size(40);
+    for window_frames in [1_usize, 3] {
+        let params = DiscoveryParams {
+            roi_range_m: 50.0,
+            window_frames,
+            ..DiscoveryParams::default()
+        };
+        let mut d = Discoverer::new(params, 2).expect("valid params");
+        for f in warmup {
+            d.process(f);
+        }
+        let mut k = 0_usize;
+        group.bench_function(format!("multiscale_{window_frames}f"), |b| {
+            b.iter(|| {
+                let (objects, _) = d.process(&stream[k % stream.len()]);
+                k += 1;
+                black_box(objects.len())
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, bench_discovery);
+criterion_main!(benches);
