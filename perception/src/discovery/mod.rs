@@ -22,6 +22,7 @@ pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
 use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
+use crate::flow::{FlowParams, carry_forward, icp_flow};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
 
 /// The points of one sensor in one synchronized frame, already in the site frame.
@@ -77,6 +78,9 @@ pub struct DiscoveryParams {
     pub max_object_height_m: f32,
     /// The solidity check (rays must not pass under an object's own surface).
     pub solidity: SolidityParams,
+    /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); `None`
+    /// aggregates them as they are.
+    pub flow: Option<FlowParams>,
 }
 
 impl Default for DiscoveryParams {
@@ -95,6 +99,7 @@ impl Default for DiscoveryParams {
             ground: GroundParams::default(),
             max_object_height_m: 4.8,
             solidity: SolidityParams::default(),
+            flow: None,
         }
     }
 }
@@ -136,10 +141,54 @@ pub struct FrameStats {
     pub objects: u32,
     /// True when the learned ground model was used (false: per-frame fallback).
     pub learned_ground: bool,
+    /// True when scene flow was asked for and could not be computed for this frame (the window
+    /// was aggregated without it).
+    pub flow_failed: bool,
+}
+
+/// BEV distance within which a point of an older window frame takes the motion of its nearest
+/// point of the previous frame, metres.
+const CARRY_MAX_DIST_M: f32 = 0.5;
+
+/// Moves every frame of `window` (newest first, each aligned onto the newest frame's time) onto
+/// the time of `current` by the scene flow from the newest window frame to `current`: the newest
+/// frame by its own flow, the older ones by the motion of their nearest point in it. Frames that
+/// are about to leave the window are not moved. Returns false when the flow failed (nothing moved).
+fn align_window(
+    window: &mut VecDeque<WindowFrame>,
+    current: &WindowFrame,
+    params: &FlowParams,
+    window_frames: usize,
+) -> bool {
+    let Some(prev) = window.front() else {
+        return true;
+    };
+    let dt_s = (current.stamp_ns - prev.stamp_ns) as f64 * 1e-9;
+    let Ok(res) = icp_flow(&prev.xyz, &current.xyz, dt_s, params) else {
+        return false;
+    };
+    let source = prev.xyz.clone();
+    // Frames at index >= window_frames - 1 drop out once `current` is pushed.
+    let keep = window_frames.saturating_sub(1).min(window.len());
+    for (k, wf) in window.iter_mut().take(keep).enumerate() {
+        if k == 0 {
+            for (p, f) in wf.xyz.iter_mut().zip(&res.flow_m) {
+                for a in 0..3 {
+                    p[a] += f[a];
+                }
+            }
+        } else {
+            carry_forward(&res, &source, &mut wf.xyz, CARRY_MAX_DIST_M);
+        }
+    }
+    true
 }
 
 #[derive(Debug, Clone)]
 struct WindowFrame {
+    /// The frame's stamp, nanoseconds.
+    stamp_ns: i64,
+    /// Non-ground points, site frame; with scene flow, moved onto the newest frame's time.
     xyz: Vec<[f32; 3]>,
     sensor: Vec<u8>,
     /// `(sensor, origin)` of the frame's sensors.
@@ -230,6 +279,7 @@ impl Discoverer {
         let tol = ground.params().ground_tolerance_m;
         let cap = self.params.max_object_height_m;
         let mut kept = WindowFrame {
+            stamp_ns: frame.stamp_ns,
             xyz: Vec::new(),
             sensor: Vec::new(),
             origins: frame
@@ -266,8 +316,14 @@ impl Discoverer {
                 .collect();
             kept.not_solid = low.mark(&kept.xyz, &origins, sol);
         }
+        let window_frames = self.params.window_frames.max(1);
+        if let Some(fp) = &self.params.flow
+            && window_frames > 1
+        {
+            stats.flow_failed = !align_window(&mut self.window, &kept, fp, window_frames);
+        }
         self.window.push_front(kept);
-        self.window.truncate(self.params.window_frames.max(1));
+        self.window.truncate(window_frames);
 
         // Aggregate the window as it is (no motion compensation).
         let mut agg: Vec<[f32; 3]> = Vec::new();

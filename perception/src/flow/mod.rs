@@ -305,6 +305,38 @@ impl FlowResult {
     }
 }
 
+/// Moves `points`, given where they were at the *source* frame's time (e.g. an older frame already
+/// aligned onto the source frame), by the motion of their nearest source point within
+/// `max_dist_m`: the rigid transform of that point's matched cluster. Points with no source point
+/// that close, or whose nearest source point is noise or unmatched, stay (static). `source` must be
+/// the cloud `result` was computed from.
+pub fn carry_forward(
+    result: &FlowResult,
+    source: &[[f32; 3]],
+    points: &mut [[f32; 3]],
+    max_dist_m: f32,
+) {
+    if result.motions.is_empty() || points.is_empty() {
+        return;
+    }
+    let Some(tree) = PartTree::new(source.to_vec()) else {
+        return;
+    };
+    let max_sq = max_dist_m * max_dist_m;
+    for p in points.iter_mut() {
+        let (d_sq, j) = tree.nearest_sq(*p);
+        if d_sq > max_sq {
+            continue;
+        }
+        let Ok(c) = u32::try_from(result.source_cluster[j]) else {
+            continue;
+        };
+        if let Some(m) = result.motion_of(c) {
+            *p = apply(&m.target_from_source, *p);
+        }
+    }
+}
+
 /// One part (source or target side) of a joint cluster.
 #[derive(Debug)]
 struct Part {

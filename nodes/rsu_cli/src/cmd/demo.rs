@@ -98,6 +98,7 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
             bag: sim_dir.join("bag"),
             out: out.clone(),
             method,
+            flow: false,
             fixed_frame: None,
             topics: Vec::new(),
             format: vec!["nuscenes".into()],

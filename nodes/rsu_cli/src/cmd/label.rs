@@ -26,6 +26,7 @@ use rsu_perception::cluster::DbscanParams;
 use rsu_perception::discovery::{
     Clusterer, DiscoveredObject, Discoverer, DiscoveryParams, SensorCloud, SyncFrame,
 };
+use rsu_perception::flow::FlowParams;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
 use rsu_perception::sim::SiteDescription;
@@ -47,6 +48,9 @@ pub enum Method {
     /// Multi-scale clustering on a 3-frame window aggregated as it is (the paper's window, unaligned).
     #[value(name = "multiscale-3f")]
     Multiscale3f,
+    /// Multi-scale clustering on a 3-frame window, earlier frames aligned by scene flow (ICP-Flow).
+    #[value(name = "multiscale-3f-flow")]
+    Multiscale3fFlow,
     /// Single-scale DBSCAN on 1 frame (baseline).
     #[value(name = "dbscan-1f")]
     Dbscan1f,
@@ -60,9 +64,10 @@ pub enum Method {
 
 impl Method {
     /// Every method, default first (the order of `rsu demo`'s table).
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Multiscale,
         Method::Multiscale3f,
+        Method::Multiscale3fFlow,
         Method::Dbscan1f,
         Method::Dbscan2f,
         Method::Dbscan3f,
@@ -73,17 +78,20 @@ impl Method {
         match self {
             Method::Multiscale => "multiscale",
             Method::Multiscale3f => "multiscale-3f",
+            Method::Multiscale3fFlow => "multiscale-3f-flow",
             Method::Dbscan1f => "dbscan-1f",
             Method::Dbscan2f => "dbscan-2f",
             Method::Dbscan3f => "dbscan-3f",
         }
     }
 
-    /// The discovery parameters of the method.
-    pub fn params(self, roi_range_m: f32) -> DiscoveryParams {
+    /// The discovery parameters of the method; `flow` aligns the earlier frames of a multi-frame
+    /// window by scene flow (always on for the `-flow` methods, meaningless for 1 frame).
+    pub fn params(self, roi_range_m: f32, flow: bool) -> DiscoveryParams {
+        let flow = flow || self == Method::Multiscale3fFlow;
         let (clusterer, window_frames) = match self {
             Method::Multiscale => (Clusterer::MultiScale, 1),
-            Method::Multiscale3f => (Clusterer::MultiScale, 3),
+            Method::Multiscale3f | Method::Multiscale3fFlow => (Clusterer::MultiScale, 3),
             Method::Dbscan1f => (Clusterer::SingleScale, 1),
             Method::Dbscan2f => (Clusterer::SingleScale, 2),
             Method::Dbscan3f => (Clusterer::SingleScale, 3),
@@ -96,6 +104,7 @@ impl Method {
                 eps_m: 0.7,
                 min_points: 5,
             },
+            flow: flow.then(FlowParams::default),
             ..DiscoveryParams::default()
         }
     }
@@ -113,6 +122,10 @@ pub struct Args {
     /// Discovery method (the default is the best full pipeline the project has).
     #[arg(long, value_enum, default_value_t = Method::Multiscale)]
     pub method: Method,
+    /// Align the earlier frames of a multi-frame window onto the current one by scene flow
+    /// (ICP-Flow) before aggregating them.
+    #[arg(long)]
+    pub flow: bool,
     /// The fixed (site) frame; default: the site config's, else the root of the /tf_static tree.
     #[arg(long)]
     pub fixed_frame: Option<String>,
@@ -605,7 +618,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         _ => None,
     };
     let max_gap_ns = (args.max_sync_gap_ms * 1e6).round() as i64;
-    let params = args.method.params(args.roi_range_m);
+    let params = args.method.params(args.roi_range_m, args.flow);
     let mut discoverer = Discoverer::new(params, n as u32).context("discovery parameters")?;
     let mut missing = vec![0_u64; n];
 
