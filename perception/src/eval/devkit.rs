@@ -34,6 +34,9 @@ pub(crate) struct MetricData {
     pub orient_err: Vec<f64>,
     /// Cumulative-mean attribute error (1 - accuracy).
     pub attr_err: Vec<f64>,
+    /// Plain sums over the true positives whose GT is `vehicle.moving`: count, translation,
+    /// scale and orientation errors (not the devkit's; for motion-specific comparisons).
+    pub moving_sums: [f64; 4],
 }
 
 impl MetricData {
@@ -47,6 +50,7 @@ impl MetricData {
             scale_err: vec![1.0; NELEM],
             orient_err: vec![1.0; NELEM],
             attr_err: vec![1.0; NELEM],
+            moving_sums: [0.0; 4],
         }
     }
 
@@ -209,6 +213,7 @@ pub(crate) fn accumulate(
     let mut orient = Vec::new();
     let mut attr = Vec::new();
     let mut match_conf = Vec::new();
+    let mut moving_sums = [0.0; 4];
 
     for ind in match_order(preds) {
         let pred = preds[ind];
@@ -241,6 +246,12 @@ pub(crate) fn accumulate(
                 orient.push(yaw_diff(g, pred));
                 attr.push(1.0 - attr_acc(g, pred));
                 match_conf.push(pred.detection_score);
+                if g.attribute_name == MOVING_ATTRIBUTE {
+                    moving_sums[0] += 1.0;
+                    moving_sums[1] += center_distance(g, pred);
+                    moving_sums[2] += 1.0 - scale_iou(g, pred);
+                    moving_sums[3] += yaw_diff(g, pred);
+                }
             }
             _ => {
                 tp.push(0.0);
@@ -289,8 +300,12 @@ pub(crate) fn accumulate(
         attr_err: resample(&attr),
         precision,
         confidence,
+        moving_sums,
     }
 }
+
+/// The nuScenes attribute of a moving vehicle.
+pub(crate) const MOVING_ATTRIBUTE: &str = "vehicle.moving";
 
 /// numpy's pairwise summation of a contiguous float64 array (what `np.mean` / `np.sum` use):
 /// plain loop below 8 elements, 8 interleaved partial sums up to 128, halving above.

@@ -88,6 +88,21 @@ pub struct BucketRecall {
     pub recall: f64,
 }
 
+/// Plain mean TP errors over the true positives (at the TP distance threshold) whose GT is a
+/// moving vehicle (`vehicle.moving`): what temporal aggregation and scene flow change most. Not a
+/// devkit metric (no recall-axis resampling).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct MovingErrors {
+    /// True positives on moving GT.
+    pub n_tp: usize,
+    /// Mean centre distance, metres.
+    pub ate_m: f64,
+    /// Mean scale error (1 - aligned 3D IoU).
+    pub ase: f64,
+    /// Mean orientation error, radians.
+    pub aoe_rad: f64,
+}
+
 /// Everything [`evaluate`] measures; serialises to the DESIGN.md `rsu eval --json` keys.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EvalResult {
@@ -130,6 +145,9 @@ pub struct EvalResult {
     pub n_gt: usize,
     /// In-range predictions of the class.
     pub n_pred: usize,
+    /// TP errors on moving GT only (plain means, see [`MovingErrors`]).
+    #[serde(default)]
+    pub moving: MovingErrors,
 }
 
 /// Inputs the evaluator refuses, each naming the offending box.
@@ -352,6 +370,17 @@ pub fn evaluate(
     let w = cfg.mean_ap_weight;
     let nds = (w * map + four + score(aae)) / (w + 5.0);
     let nds_no_attr = (w * map + four) / (w + 4.0);
+    let [n_mov, t_mov, s_mov, o_mov] = md.moving_sums;
+    let moving = if n_mov > 0.0 {
+        MovingErrors {
+            n_tp: n_mov as usize,
+            ate_m: t_mov / n_mov,
+            ase: s_mov / n_mov,
+            aoe_rad: o_mov / n_mov,
+        }
+    } else {
+        MovingErrors::default()
+    };
 
     let bev = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::bev_iou);
     let full = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::iou_3d);
@@ -406,6 +435,7 @@ pub fn evaluate(
         recall_bev_iou03_by_length: by_length,
         n_gt,
         n_pred: preds.len(),
+        moving,
     })
 }
 
@@ -444,6 +474,12 @@ pub fn table(r: &EvalResult) -> String {
             b.n_gt
         );
     }
+    let m = &r.moving;
+    let _ = writeln!(
+        s,
+        "  moving GT ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
+        m.n_tp, m.ate_m, m.ase, m.aoe_rad
+    );
     s
 }
 
