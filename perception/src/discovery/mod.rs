@@ -12,11 +12,13 @@
 //!
 //! Time is an argument (the frame's stamp); nothing here reads a clock.
 
+mod articulation;
 mod score;
 mod solidity;
 
 use std::collections::VecDeque;
 
+pub use articulation::{ArticulationParams, split_articulated};
 pub use score::{ScoreInputs, score};
 pub use solidity::{LowestPointMap, SolidityParams};
 
@@ -81,6 +83,8 @@ pub struct DiscoveryParams {
     /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); `None`
     /// aggregates them as they are.
     pub flow: Option<FlowParams>,
+    /// Cutting tractor-trailers into their rigid parts.
+    pub articulation: ArticulationParams,
 }
 
 impl Default for DiscoveryParams {
@@ -100,6 +104,7 @@ impl Default for DiscoveryParams {
             max_object_height_m: 4.8,
             solidity: SolidityParams::default(),
             flow: None,
+            articulation: ArticulationParams::default(),
         }
     }
 }
@@ -385,6 +390,17 @@ impl Discoverer {
                 Err(_) => (Verdict::Retry, None),
             }
         };
+        // An accepted box, or its two rigid parts when it is an articulated vehicle whose parts
+        // both fit as vehicles.
+        let split = |idx: Vec<u32>, b: FittedBox| -> Vec<(Vec<u32>, FittedBox)> {
+            if let Some((a, c)) = split_articulated(&agg, &idx, &b, &self.params.articulation)
+                && let ((Verdict::Accept, Some(ba)), (Verdict::Accept, Some(bc))) =
+                    (fit(&a), fit(&c))
+            {
+                return vec![(a, ba), (c, bc)];
+            }
+            vec![(idx, b)]
+        };
         let mut found: Vec<(Vec<u32>, FittedBox)> = Vec::new();
         match self.params.clusterer {
             Clusterer::MultiScale => {
@@ -393,7 +409,7 @@ impl Discoverer {
                     clusters += 1;
                     let (verdict, b) = fit(idx);
                     if let Some(b) = b {
-                        found.push((idx.to_vec(), b));
+                        found.extend(split(idx.to_vec(), b));
                     }
                     verdict
                 });
@@ -408,7 +424,7 @@ impl Discoverer {
                     stats.clusters = members.len() as u32;
                     for m in members {
                         if let (_, Some(b)) = fit(&m) {
-                            found.push((m, b));
+                            found.extend(split(m, b));
                         }
                     }
                 }

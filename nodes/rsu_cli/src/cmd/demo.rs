@@ -49,19 +49,31 @@ pub struct Row {
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<15} {:>7} {:>7} {:>8} {:>7} {:>8} {:>11} {:>11} {:>9}\n",
-        "method", "mAP", "NDS", "ATE[m]", "ASE", "AOE[rad]", "rec@BEV.3", "prec@BEV.3", "ms/frame"
+        "{:<19} {:>6} {:>6} {:>7} {:>6} {:>8} {:>6} {:>9} {:>9} {:>10} {:>8}\n",
+        "method",
+        "mAP",
+        "NDS",
+        "ATE[m]",
+        "ASE",
+        "AOE[rad]",
+        "AVE",
+        "ATEmov[m]",
+        "rec@BEV.3",
+        "prec@BEV.3",
+        "ms/frame"
     ));
     for r in rows {
         let e = &r.result;
         s.push_str(&format!(
-            "{:<15} {:>7.2} {:>7.2} {:>8.3} {:>7.3} {:>8.3} {:>11.2} {:>11.2} {:>9.1}\n",
+            "{:<19} {:>6.2} {:>6.2} {:>7.3} {:>6.3} {:>8.3} {:>6.3} {:>9.3} {:>9.2} {:>10.2} {:>8.1}\n",
             r.method,
             100.0 * e.map,
             100.0 * e.nds,
             e.ate_m,
             e.ase,
             e.aoe_rad,
+            e.ave_mps,
+            e.moving.ate_m,
             100.0 * e.recall_bev_iou03,
             100.0 * e.precision_bev_iou03,
             r.median_ms

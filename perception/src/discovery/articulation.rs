@@ -1,0 +1,166 @@
+//! Splitting articulated vehicles: a tractor and its semi-trailer (or the two halves of an
+//! articulated bus) touch, so clustering keeps them in one cluster, while labels (nuScenes, the
+//! simulator's ground truth) box each rigid part on its own.
+//!
+//! A cluster whose fitted box is longer than `min_length_m` is cut across its length where its
+//! height profile has a valley: along the length axis, the highest point per `bin_m` bin; the cut
+//! goes through the lowest bin at least `min_part_m` from either end, if that bin is at least
+//! `min_dip_m` below the highest points on *both* sides (the gap above the fifth wheel between a
+//! cab and a trailer's front wall). A bus or a rigid truck has a flat roof line and is not cut.
+
+use crate::boxfit::FittedBox;
+
+/// Parameters of [`split_articulated`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArticulationParams {
+    /// Boxes at most this long are never split, metres (longer than any rigid bus or trailer).
+    pub min_length_m: f64,
+    /// Height-profile bin along the length, metres.
+    pub bin_m: f64,
+    /// Each part is at least this long, metres (a tractor unit is about 5 m).
+    pub min_part_m: f64,
+    /// The valley is at least this much lower than the highest point on each side, metres.
+    pub min_dip_m: f64,
+}
+
+impl Default for ArticulationParams {
+    fn default() -> Self {
+        Self {
+            min_length_m: 14.0,
+            bin_m: 0.25,
+            min_part_m: 2.0,
+            min_dip_m: 0.8,
+        }
+    }
+}
+
+/// The two parts of `idx` (indices into `xyz`) across the valley of the height profile along
+/// `fitted`'s length axis, or `None` when the box is short enough or no valley qualifies.
+pub fn split_articulated(
+    xyz: &[[f32; 3]],
+    idx: &[u32],
+    fitted: &FittedBox,
+    params: &ArticulationParams,
+) -> Option<(Vec<u32>, Vec<u32>)> {
+    if fitted.length_m <= params.min_length_m || params.bin_m <= 0.0 {
+        return None;
+    }
+    let (s, c) = fitted.yaw.sin_cos();
+    let half = 0.5 * fitted.length_m;
+    let along = |p: &[f32; 3]| {
+        (f64::from(p[0]) - fitted.centre[0]) * c + (f64::from(p[1]) - fitted.centre[1]) * s + half
+    };
+    let bins = (fitted.length_m / params.bin_m).ceil() as usize + 1;
+    let mut top = vec![f64::NEG_INFINITY; bins];
+    for &i in idx {
+        let p = xyz.get(i as usize)?;
+        let b = ((along(p) / params.bin_m).floor().max(0.0) as usize).min(bins - 1);
+        top[b] = top[b].max(f64::from(p[2]));
+    }
+    let edge = (params.min_part_m / params.bin_m).ceil() as usize;
+    if 2 * edge >= bins {
+        return None;
+    }
+    // The lowest bin of the admissible middle; ties go to the bin nearest the middle.
+    let mid = bins / 2;
+    let (cut, valley) = (edge..bins - edge).map(|b| (b, top[b])).min_by(|a, b| {
+        a.1.total_cmp(&b.1)
+            .then(a.0.abs_diff(mid).cmp(&b.0.abs_diff(mid)))
+    })?;
+    let left = top[..cut].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let right = top[cut + 1..]
+        .iter()
+        .copied()
+        .fold(f64::NEG_INFINITY, f64::max);
+    if valley > left.min(right) - params.min_dip_m {
+        return None;
+    }
+    let cut_m = (cut as f64 + 0.5) * params.bin_m;
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for &i in idx {
+        if along(&xyz[i as usize]) < cut_m {
+            a.push(i);
+        } else {
+            b.push(i);
+        }
+    }
+    (!a.is_empty() && !b.is_empty()).then_some((a, b))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points of a box surface (top and both long sides), axis-aligned, x from `x0` to `x1`.
+    fn slab(x0: f32, x1: f32, z0: f32, z1: f32, out: &mut Vec<[f32; 3]>) {
+        let mut x = x0;
+        while x <= x1 {
+            for y in [-1.2_f32, 0.0, 1.2] {
+                out.push([x, y, z1]);
+            }
+            let mut z = z0;
+            while z < z1 {
+                out.push([x, -1.25, z]);
+                z += 0.2;
+            }
+            x += 0.1;
+        }
+    }
+
+    fn box_of(pts: &[[f32; 3]]) -> FittedBox {
+        let lo = pts.iter().map(|p| p[0]).fold(f32::INFINITY, f32::min);
+        let hi = pts.iter().map(|p| p[0]).fold(f32::NEG_INFINITY, f32::max);
+        FittedBox {
+            centre: [f64::from(lo + hi) / 2.0, 0.0, 2.0],
+            length_m: f64::from(hi - lo),
+            width_m: 2.5,
+            height_m: 4.0,
+            yaw: 0.0,
+            criterion_value: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_tractor_and_trailer_are_cut_in_the_gap_behind_the_cab() {
+        let mut pts = Vec::new();
+        slab(0.0, 2.3, 0.6, 3.6, &mut pts); // cab
+        slab(2.4, 3.4, 0.5, 1.2, &mut pts); // chassis behind the cab
+        slab(3.5, 17.1, 1.2, 4.0, &mut pts); // trailer
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        let (a, b) = split_articulated(&pts, &idx, &box_of(&pts), &ArticulationParams::default())
+            .expect("a valley behind the cab");
+        let max_a = a
+            .iter()
+            .map(|&i| pts[i as usize][0])
+            .fold(f32::MIN, f32::max);
+        let min_b = b
+            .iter()
+            .map(|&i| pts[i as usize][0])
+            .fold(f32::MAX, f32::min);
+        assert!(
+            max_a < 3.5 && min_b > 2.3,
+            "cut between {max_a} and {min_b}"
+        );
+    }
+
+    #[test]
+    fn a_flat_roofed_long_vehicle_is_not_cut() {
+        let mut pts = Vec::new();
+        slab(0.0, 15.0, 0.35, 3.2, &mut pts);
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        assert!(
+            split_articulated(&pts, &idx, &box_of(&pts), &ArticulationParams::default()).is_none()
+        );
+    }
+
+    #[test]
+    fn boxes_up_to_the_rigid_length_are_not_considered() {
+        let mut pts = Vec::new();
+        slab(0.0, 2.3, 0.6, 3.6, &mut pts);
+        slab(3.5, 12.0, 1.2, 4.0, &mut pts);
+        let idx: Vec<u32> = (0..pts.len() as u32).collect();
+        assert!(
+            split_articulated(&pts, &idx, &box_of(&pts), &ArticulationParams::default()).is_none()
+        );
+    }
+}
