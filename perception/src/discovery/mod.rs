@@ -12,6 +12,7 @@
 //!
 //! Time is an argument (the frame's stamp); nothing here reads a clock.
 
+pub mod modest;
 mod score;
 mod solidity;
 
