@@ -13,6 +13,7 @@
 //! Time is an argument (the frame's stamp); nothing here reads a clock.
 
 mod articulation;
+pub mod modest;
 mod score;
 mod solidity;
 
