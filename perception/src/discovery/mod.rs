@@ -18,6 +18,7 @@ mod score;
 mod solidity;
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 pub use articulation::{ArticulationParams, split_articulated};
 pub use score::{ScoreInputs, score};
@@ -210,6 +211,9 @@ pub struct Discoverer {
     ground: GroundModel,
     window: VecDeque<WindowFrame>,
     num_sensors: u32,
+    /// MODEST baseline: past traversals for the persistence prior (single-scale clustering only).
+    traversals: Option<Arc<modest::Traversals>>,
+    pp: modest::PpParams,
 }
 
 impl Discoverer {
@@ -221,6 +225,8 @@ impl Discoverer {
             ground,
             window: VecDeque::new(),
             num_sensors: num_sensors.max(1),
+            traversals: None,
+            pp: modest::PpParams::default(),
         })
     }
 
@@ -231,7 +237,18 @@ impl Discoverer {
             ground,
             window: VecDeque::new(),
             num_sensors: num_sensors.max(1),
+            traversals: None,
+            pp: modest::PpParams::default(),
         }
+    }
+
+    /// Turns the single-scale clusterer into the MODEST baseline adapted to an RSU: clusters are
+    /// kept only when their persistence prior against these past traversals (time-window
+    /// snapshots of the site) says they are ephemeral (`PpParams::keeps_cluster`). Parked
+    /// vehicles are persistent and therefore missed, as MODEST misses them.
+    pub fn set_traversals(&mut self, traversals: modest::Traversals, pp: modest::PpParams) {
+        self.traversals = Some(Arc::new(traversals));
+        self.pp = pp;
     }
 
     /// The ground model as learned so far.
@@ -423,7 +440,14 @@ impl Discoverer {
                 if let Ok(c) = dbscan(&agg, None, &self.params.single_scale, 1.0) {
                     let members = c.members();
                     stats.clusters = members.len() as u32;
+                    let pp = self.traversals.as_ref().map(|t| t.pp_scores(&agg));
                     for m in members {
+                        if let Some(pp) = &pp {
+                            let cluster_pp: Vec<f32> = m.iter().map(|&i| pp[i as usize]).collect();
+                            if !self.pp.keeps_cluster(&cluster_pp) {
+                                continue;
+                            }
+                        }
                         if let (_, Some(b)) = fit(&m) {
                             found.extend(split(m, b));
                         }

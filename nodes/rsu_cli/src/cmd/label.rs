@@ -23,6 +23,7 @@ use rsu_msgs::pointcloud2::{DecodeOptions, Decoder};
 use rsu_msgs::sensor_msgs::PointCloud2;
 use rsu_msgs::tf2_msgs::TFMessage;
 use rsu_perception::cluster::DbscanParams;
+use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::discovery::{
     Clusterer, DiscoveredObject, Discoverer, DiscoveryParams, SensorCloud, SyncFrame,
 };
@@ -60,17 +61,26 @@ pub enum Method {
     /// Single-scale DBSCAN on 3 aggregated frames (baseline).
     #[value(name = "dbscan-3f")]
     Dbscan3f,
+    /// MODEST adapted to an RSU (baseline): 1-frame DBSCAN clusters kept when ephemeral by the
+    /// persistence prior against 2 snapshots of the bag taken as traversals.
+    #[value(name = "modest-2t")]
+    Modest2t,
+    /// MODEST with 3 snapshots as traversals (baseline).
+    #[value(name = "modest-3t")]
+    Modest3t,
 }
 
 impl Method {
     /// Every method, default first (the order of `rsu demo`'s table).
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 8] = [
         Method::Multiscale,
         Method::Multiscale3f,
         Method::Multiscale3fFlow,
         Method::Dbscan1f,
         Method::Dbscan2f,
         Method::Dbscan3f,
+        Method::Modest2t,
+        Method::Modest3t,
     ];
 
     /// The name on the command line.
@@ -82,6 +92,17 @@ impl Method {
             Method::Dbscan1f => "dbscan-1f",
             Method::Dbscan2f => "dbscan-2f",
             Method::Dbscan3f => "dbscan-3f",
+            Method::Modest2t => "modest-2t",
+            Method::Modest3t => "modest-3t",
+        }
+    }
+
+    /// Snapshots of the bag the MODEST baselines take as traversals.
+    pub fn traversals(self) -> Option<usize> {
+        match self {
+            Method::Modest2t => Some(2),
+            Method::Modest3t => Some(3),
+            _ => None,
         }
     }
 
@@ -92,7 +113,7 @@ impl Method {
         let (clusterer, window_frames) = match self {
             Method::Multiscale => (Clusterer::MultiScale, 1),
             Method::Multiscale3f | Method::Multiscale3fFlow => (Clusterer::MultiScale, 3),
-            Method::Dbscan1f => (Clusterer::SingleScale, 1),
+            Method::Dbscan1f | Method::Modest2t | Method::Modest3t => (Clusterer::SingleScale, 1),
             Method::Dbscan2f => (Clusterer::SingleScale, 2),
             Method::Dbscan3f => (Clusterer::SingleScale, 3),
         };
@@ -645,8 +666,40 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         );
     }
 
-    // Pass 2: label every frame.
     let expected = reader.topic(&topics[0]).map_or(0, |t| t.message_count);
+    // MODEST baselines: snapshots spread over the bag are the traversals of the persistence prior.
+    if let Some(t) = args.method.traversals() {
+        let picks: Vec<u64> = (0..t as u64)
+            .map(|k| ((2 * k + 1) * expected) / (2 * t as u64))
+            .collect();
+        let r2 = args.roi_range_m * args.roi_range_m;
+        let mut snapshots = Vec::with_capacity(t);
+        let mut k = 0_u64;
+        for_each_frame(&reader, &mut src, max_gap_ns, None, &mut missing, |f| {
+            if picks.contains(&k) {
+                snapshots.push(
+                    f.clouds
+                        .iter()
+                        .flat_map(|c| c.xyz_site.iter().copied())
+                        .filter(|p| p[0] * p[0] + p[1] * p[1] <= r2)
+                        .collect::<Vec<[f32; 3]>>(),
+                );
+            }
+            k += 1;
+            Ok(())
+        })?;
+        let pp = PpParams::default();
+        let traversals = Traversals::new(snapshots, &pp).with_context(|| {
+            format!(
+                "{}: building the persistence prior from {t} snapshots of {k} frames",
+                args.method.name()
+            )
+        })?;
+        tracing::info!(snapshots = ?picks, "MODEST traversals indexed");
+        discoverer.set_traversals(traversals, pp);
+    }
+
+    // Pass 2: label every frame.
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {
