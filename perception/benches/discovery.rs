@@ -10,8 +10,8 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use rsu_perception::discovery::{Discoverer, DiscoveryParams, SensorCloud, SyncFrame};
-use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
+use rsu_perception::discovery::{Discoverer, DiscoveryParams, SyncFrame};
+use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator, site_sync_frame};
 
 /// Frames simulated for the loop, and for the ground warm-up before it.
 const LOOP_FRAMES: usize = 40;
@@ -22,41 +22,7 @@ fn site_frames(n: usize) -> Vec<SyncFrame> {
     let mut sim = Simulator::new(scenario, DEFAULT_SEED).expect("simulator");
     let site = sim.site();
     (0..n)
-        .map(|_| {
-            let f = sim.next_frame();
-            let clouds = f
-                .sensors
-                .iter()
-                .enumerate()
-                .map(|(i, s)| {
-                    let iso = site.sensors[i].site_from_sensor();
-                    let xyz_site = s
-                        .cloud
-                        .xyz
-                        .iter()
-                        .map(|p| {
-                            let q = iso
-                                * nalgebra::Point3::new(
-                                    f64::from(p[0]),
-                                    f64::from(p[1]),
-                                    f64::from(p[2]),
-                                );
-                            [q.x as f32, q.y as f32, q.z as f32]
-                        })
-                        .collect();
-                    let o = iso.translation.vector;
-                    SensorCloud {
-                        sensor: i as u8,
-                        xyz_site,
-                        origin_site: Some([o.x as f32, o.y as f32, o.z as f32]),
-                    }
-                })
-                .collect();
-            SyncFrame {
-                stamp_ns: f.stamp_ns,
-                clouds,
-            }
-        })
+        .map(|_| site_sync_frame(&sim.next_frame(), &site))
         .collect()
 }
 

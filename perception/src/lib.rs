@@ -12,6 +12,7 @@ pub mod flow;
 pub mod ground;
 pub mod io;
 pub mod labels;
+pub mod refine;
 pub mod render;
 pub mod sim;
 pub mod sync;

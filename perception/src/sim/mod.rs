@@ -195,6 +195,41 @@ impl SimFrame {
     }
 }
 
+/// The frame's sweeps moved into the site frame with the extrinsics of `site` (sensor `i` of the
+/// frame is sensor `i` of the site; sweeps without a site sensor are skipped): the input of
+/// [`crate::discovery::Discoverer::process`], each cloud with its sensor's origin.
+pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> crate::discovery::SyncFrame {
+    let clouds = frame
+        .sensors
+        .iter()
+        .zip(&site.sensors)
+        .enumerate()
+        .map(|(i, (s, mount))| {
+            let site_from_sensor = mount.site_from_sensor();
+            let xyz_site = s
+                .cloud
+                .xyz
+                .iter()
+                .map(|p| {
+                    let q = site_from_sensor
+                        * nalgebra::Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    [q.x as f32, q.y as f32, q.z as f32]
+                })
+                .collect();
+            let o = site_from_sensor.translation.vector;
+            crate::discovery::SensorCloud {
+                sensor: i as u8,
+                xyz_site,
+                origin_site: Some([o.x as f32, o.y as f32, o.z as f32]),
+            }
+        })
+        .collect();
+    crate::discovery::SyncFrame {
+        stamp_ns: frame.stamp_ns,
+        clouds,
+    }
+}
+
 /// A sensor's mounting as written to `site.yaml` and `/tf_static`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

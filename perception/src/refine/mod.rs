@@ -1,0 +1,347 @@
+//! Tracking-based refinement (the paper's Algorithm 2): per tracklet, the instances' points are
+//! moved into their boxes' frames, aligned to one reference instance by BEV ICP, aggregated; one
+//! box fitted to the aggregate gives the object's dimension; each instance's pose is then
+//! re-solved by least squares with that dimension fixed (Eq. 4).
+//!
+//! ```text
+//! Tracklet + its DiscoveredObjects ─► instance points in the box frame (centre, yaw)
+//!   ─► ICP (BEV: x, y, yaw) of every instance to the largest one ─► aggregate (voxel grid)
+//!   ─► L-shape fit of the aggregate: ONE (l, w, h) ─► per instance: pose from the ICP transform,
+//!      re-solved with the size fixed ─► heading from motion, stationary stretches: one pose
+//!   ─► velocity from the refined centres ─► coasting frames interpolated ─► score
+//! ```
+//!
+//! Two flavours:
+//! - [`refine_offline`] (labels): whole tracklets, non-causal; the reference is the largest
+//!   instance, velocities are centred over time, gaps are interpolated, short tracklets dropped.
+//! - [`OnlineRefiner`] (live node): causal; a growing, capped aggregate per track (the first
+//!   confirmed instance's frame is the reference), the dimension refitted as it grows, the
+//!   Kalman velocity; each frame costs a bounded amount per track.
+//!
+//! [`run_sequence`] chains discovery, tracking and both refinements over a sequence of frames.
+//! Nothing here reads a clock: the pipeline's stage timings come from a caller-supplied clock.
+
+pub mod geom;
+pub mod icp;
+mod offline;
+mod online;
+mod pipeline;
+pub mod pose;
+
+pub use geom::Pose2;
+pub use icp::{BevTarget, IcpParams, IcpResult, icp_bev};
+pub use offline::refine_offline;
+pub use online::OnlineRefiner;
+pub use pipeline::{PipelineParams, SequenceResult, StageTimes, labels_file, run_sequence};
+pub use pose::{PoseFit, PoseParams, fit_fixed_size_pose};
+
+use crate::discovery::DiscoveredObject;
+use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
+use crate::track::TrackError;
+
+/// Where a refined box's velocity comes from (offline).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VelocitySource {
+    /// The tracker's Kalman velocity of the frame.
+    Kalman,
+    /// A line fitted to the refined centres of the matched instances within `half_window`
+    /// frames on each side (centred differences with smoothing).
+    Centred {
+        /// Frames on each side, >= 1.
+        half_window: usize,
+    },
+}
+
+/// What the instances of a tracklet are aligned to (offline).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AlignTarget {
+    /// The largest instance (the paper's scheme).
+    Reference,
+    /// The aggregate grown outward in time from the largest instance, each instance starting
+    /// from its aligned neighbour's transform.
+    GrowingAggregate,
+}
+
+/// Parameters of refinement (offline and online).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefineParams {
+    /// Tracklets with fewer matched detections are dropped (offline), >= 1.
+    pub min_tracklet_hits: u32,
+    /// What instances are aligned to (offline).
+    pub align: AlignTarget,
+    /// ICP of instances to the reference (offline) or to the aggregate (online).
+    pub icp: IcpParams,
+    /// Instances whose own box is longer than this times the reference's (offline: the largest
+    /// instance; online: the aggregate) stay out of the aggregate (two objects merged in one
+    /// cluster, e.g. a tractor and its trailer), >= 1.
+    pub max_instance_length_ratio: f64,
+    /// ICP of an instance to its track's aggregate (online; fewer iterations and points than
+    /// offline, to bound the per-frame cost).
+    pub online_icp: IcpParams,
+    /// Least-squares pose with the dimension fixed.
+    pub pose: PoseParams,
+    /// Least-squares pose online (fewer points and iterations than offline).
+    pub online_pose: PoseParams,
+    /// Whether the pose is re-solved by least squares (false: the ICP-propagated pose).
+    pub resolve_pose: bool,
+    /// Voxel side of the aggregate, metres.
+    pub voxel_m: f64,
+    /// Points of an aggregate at most (voxel side grows to hold it).
+    pub max_aggregate_points: usize,
+    /// Points of an online track's aggregate at most (bounds the per-frame cost).
+    pub online_max_aggregate_points: usize,
+    /// An online track's box is refitted to its aggregate every this many aligned instances
+    /// (1: every frame), >= 1.
+    pub online_refit_every: u32,
+    /// Height of the box: this quantile of the aggregate's heights above the ground, 0..1.
+    pub height_quantile: f64,
+    /// Extents of the aggregate's box: these quantiles of the points' projections on its axes
+    /// (`q` and `1 - q`; 0: min and max), in [0, 0.2).
+    pub extent_quantile: f64,
+    /// Each face of the aggregate's box is the median of the projections within this band inside
+    /// its extreme quantile (0: the quantile itself), metres.
+    pub edge_band_m: f64,
+    /// Offline velocity source.
+    pub velocity: VelocitySource,
+    /// Frames faster than this (refined-centre velocity) take their heading from the motion, m/s.
+    pub heading_min_speed_mps: f64,
+    /// Frames slower than this are stationary; a run of stationary frames gets one pose, m/s.
+    pub stationary_speed_mps: f64,
+    /// Shortest stationary run given one pose, frames.
+    pub min_stationary_frames: usize,
+    /// Whether coasting frames (no detection) between two matched ones are interpolated offline.
+    pub fill_coasting: bool,
+    /// Score factor of interpolated boxes, 0..1.
+    pub interpolated_score_factor: f64,
+    /// Matched detections at which the length term of the score reaches 63 %.
+    pub score_length_scale: f64,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        Self {
+            min_tracklet_hits: 5,
+            align: AlignTarget::GrowingAggregate,
+            icp: IcpParams::default(),
+            max_instance_length_ratio: 1.3,
+            online_icp: IcpParams {
+                max_iterations: 8,
+                max_source_points: 120,
+                ..IcpParams::default()
+            },
+            pose: PoseParams::default(),
+            online_pose: PoseParams {
+                max_iterations: 5,
+                max_points: 150,
+                ..PoseParams::default()
+            },
+            resolve_pose: true,
+            voxel_m: 0.05,
+            max_aggregate_points: 3000,
+            online_max_aggregate_points: 800,
+            online_refit_every: 3,
+            height_quantile: 1.0,
+            extent_quantile: 0.01,
+            edge_band_m: 0.2,
+            velocity: VelocitySource::Centred { half_window: 3 },
+            heading_min_speed_mps: 1.5,
+            stationary_speed_mps: 0.5,
+            min_stationary_frames: 3,
+            fill_coasting: true,
+            interpolated_score_factor: 0.8,
+            score_length_scale: 10.0,
+        }
+    }
+}
+
+impl RefineParams {
+    /// Checks ranges; the error names the offending key.
+    pub fn validate(&self) -> Result<(), RefineError> {
+        let bad = |key: &'static str, reason: &str| {
+            Err(RefineError::InvalidParam {
+                key,
+                reason: reason.to_string(),
+            })
+        };
+        if self.min_tracklet_hits == 0 {
+            return bad("min_tracklet_hits", "must be at least 1");
+        }
+        if self.icp.max_iterations == 0 {
+            return bad("icp.max_iterations", "must be at least 1");
+        }
+        if !(self.icp.min_correspondence_m > 0.0
+            && self.icp.max_correspondence_m >= self.icp.min_correspondence_m)
+        {
+            return bad(
+                "icp.min_correspondence_m",
+                "must be positive and at most icp.max_correspondence_m",
+            );
+        }
+        if self.max_instance_length_ratio.is_nan() || self.max_instance_length_ratio < 1.0 {
+            return bad("max_instance_length_ratio", "must be at least 1");
+        }
+        if !(self.pose.huber_m > 0.0 && self.pose.truncate_m >= self.pose.huber_m) {
+            return bad(
+                "pose.huber_m",
+                "must be positive and at most pose.truncate_m",
+            );
+        }
+        if !(self.voxel_m.is_finite() && self.voxel_m >= 0.0) {
+            return bad("voxel_m", "must be finite and non-negative");
+        }
+        if self.max_aggregate_points < 16 {
+            return bad("max_aggregate_points", "must be at least 16");
+        }
+        if self.online_max_aggregate_points < 16 {
+            return bad("online_max_aggregate_points", "must be at least 16");
+        }
+        if self.online_refit_every == 0 {
+            return bad("online_refit_every", "must be at least 1");
+        }
+        if !(0.5..=1.0).contains(&self.height_quantile) {
+            return bad("height_quantile", "must be in [0.5, 1]");
+        }
+        if !(0.0..0.2).contains(&self.extent_quantile) {
+            return bad("extent_quantile", "must be in [0, 0.2)");
+        }
+        if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
+            return bad("edge_band_m", "must be finite and non-negative");
+        }
+        if let VelocitySource::Centred { half_window: 0 } = self.velocity {
+            return bad("velocity.half_window", "must be at least 1");
+        }
+        if !(self.heading_min_speed_mps.is_finite() && self.heading_min_speed_mps >= 0.0) {
+            return bad("heading_min_speed_mps", "must be finite and non-negative");
+        }
+        if !(self.stationary_speed_mps.is_finite() && self.stationary_speed_mps >= 0.0) {
+            return bad("stationary_speed_mps", "must be finite and non-negative");
+        }
+        if !(0.0..=1.0).contains(&self.interpolated_score_factor) {
+            return bad("interpolated_score_factor", "must be in [0, 1]");
+        }
+        if !(self.score_length_scale.is_finite() && self.score_length_scale > 0.0) {
+            return bad("score_length_scale", "must be finite and positive");
+        }
+        Ok(())
+    }
+}
+
+/// The discovered objects of one frame (what the tracker's `detection` indices point into).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameObjects {
+    /// The frame's stamp, nanoseconds.
+    pub stamp_ns: i64,
+    /// The frame's objects, in the order given to the tracker.
+    pub objects: Vec<DiscoveredObject>,
+}
+
+/// One refined box (a label).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RefinedBox {
+    /// The frame's stamp, nanoseconds.
+    pub stamp_ns: i64,
+    /// The track's id.
+    pub track_id: u32,
+    /// Centre `[x, y, z]` in the site frame, metres (z at mid-height).
+    pub centre_m: [f64; 3],
+    /// Extent along the heading, metres.
+    pub length_m: f64,
+    /// Extent across the heading, metres.
+    pub width_m: f64,
+    /// Vertical extent, metres.
+    pub height_m: f64,
+    /// Heading, radians: in `(-pi, pi]` along the motion once resolved, else modulo pi.
+    pub yaw_rad: f64,
+    /// Velocity `[vx, vy]`, m/s.
+    pub velocity_mps: [f64; 2],
+    /// Confidence in 0..1.
+    pub score: f64,
+    /// Points of the instance (0 for an interpolated box).
+    pub num_points: u32,
+    /// True when the frame had no detection and the box was interpolated.
+    pub interpolated: bool,
+}
+
+impl RefinedBox {
+    /// The nuScenes detection box of this label (`car`, no attribute, with track id).
+    pub fn detection_box(&self) -> DetectionBox {
+        DetectionBox {
+            sample_token: DetectionFile::token(self.stamp_ns),
+            translation: self.centre_m,
+            size: [self.width_m, self.length_m, self.height_m],
+            rotation: DetectionBox::rotation_from_yaw(self.yaw_rad),
+            velocity: self.velocity_mps,
+            detection_name: VEHICLE.to_string(),
+            detection_score: self.score,
+            attribute_name: String::new(),
+            track_id: Some(self.track_id.to_string()),
+            num_pts: None,
+        }
+    }
+}
+
+/// A refined tracklet (offline).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefinedTrack {
+    /// The track's id.
+    pub track_id: u32,
+    /// The object's dimension `[l, w, h]`, metres, fitted once to the aggregate.
+    pub size_lwh_m: [f64; 3],
+    /// The tracklet's confidence in 0..1 (before per-box factors).
+    pub score: f64,
+    /// Points in the (capped) aggregate.
+    pub aggregate_points: usize,
+    /// Instances whose ICP alignment converged, of `instances`.
+    pub aligned_instances: usize,
+    /// Matched instances.
+    pub instances: usize,
+    /// One box per frame, in stamp order.
+    pub boxes: Vec<RefinedBox>,
+}
+
+/// Errors of refinement.
+#[derive(Debug, thiserror::Error)]
+pub enum RefineError {
+    /// A parameter is out of range.
+    #[error("refinement parameter {key}: {reason}")]
+    InvalidParam {
+        /// The parameter's name.
+        key: &'static str,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A tracklet refers to a frame that is not in the frame list.
+    #[error("tracklet {track_id}: no frame with stamp {stamp_ns} ns")]
+    UnknownFrame {
+        /// The tracklet.
+        track_id: u32,
+        /// The stamp looked up.
+        stamp_ns: i64,
+    },
+    /// A tracklet refers to a detection index past its frame's objects.
+    #[error("tracklet {track_id}: frame {stamp_ns} ns has no object {index}")]
+    UnknownDetection {
+        /// The tracklet.
+        track_id: u32,
+        /// The frame.
+        stamp_ns: i64,
+        /// The index looked up.
+        index: usize,
+    },
+    /// The tracker rejected a frame or its parameters.
+    #[error(transparent)]
+    Track(#[from] TrackError),
+    /// The discovery parameters are invalid.
+    #[error(transparent)]
+    Ground(#[from] crate::ground::GroundParamsError),
+}
+
+/// The tracklet-level confidence: the mean detection score, times a length term
+/// `1 - exp(-hits / scale)`, times the share of instances that aligned (consistency).
+pub fn tracklet_score(mean_detection_score: f64, hits: u32, aligned_share: f64, scale: f64) -> f64 {
+    let length = 1.0 - (-f64::from(hits) / scale).exp();
+    (mean_detection_score * length * (0.5 + 0.5 * aligned_share)).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests;

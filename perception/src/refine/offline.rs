@@ -1,0 +1,590 @@
+//! Offline refinement of whole tracklets (non-causal; the labels).
+
+use crate::boxfit::{LShapeParams, fit_l_shape};
+use crate::discovery::DiscoveredObject;
+use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
+
+use super::geom::{Pose2, cap_points, quantile, stride_subsample};
+use super::icp::{BevTarget, icp_bev};
+use super::pose::fit_fixed_size_pose;
+use super::{
+    AlignTarget, FrameObjects, RefineError, RefineParams, RefinedBox, RefinedTrack, VelocitySource,
+    tracklet_score,
+};
+
+/// Nanoseconds per second.
+const NS_PER_S: f64 = 1e9;
+/// The growing aggregate's ICP target is rebuilt after every this many added instances (and
+/// after each of the first ones).
+const GROWING_TARGET_EVERY: usize = 5;
+
+/// One matched instance of a track, in its own box frame.
+#[derive(Debug, Clone)]
+pub(super) struct Instance {
+    /// `site_from_object`: the detection's box centre and yaw (aligned to the track's yaw).
+    pub site_from_object: Pose2,
+    /// Ground height under the instance (its box's bottom), metres.
+    pub ground_z_m: f64,
+    /// Points in the object frame: `x, y` in the box frame, `z` above the ground; downsampled.
+    pub local: Vec<[f32; 3]>,
+    /// BEV points in the site frame (for the fixed-size pose).
+    pub bev_site: Vec<[f64; 2]>,
+    /// Points of the detection.
+    pub num_points: u32,
+    /// The detection's score.
+    pub score: f64,
+    /// The detection's box length, metres.
+    pub length_m: f64,
+}
+
+impl Instance {
+    /// The instance of `object`, its yaw taken modulo pi closest to `track_yaw_rad`.
+    pub fn new(object: &DiscoveredObject, track_yaw_rad: f64, params: &RefineParams) -> Self {
+        let f = &object.fitted;
+        let yaw = align_yaw(f.yaw, track_yaw_rad);
+        let site_from_object = Pose2::new(f.centre[0], f.centre[1], yaw);
+        let ground_z_m = f.centre[2] - 0.5 * f.height_m;
+        let object_from_site = site_from_object.inverse();
+        let raw: Vec<[f32; 3]> = object
+            .points
+            .iter()
+            .map(|p| {
+                let q = object_from_site.apply([f64::from(p[0]), f64::from(p[1])]);
+                [
+                    q[0] as f32,
+                    q[1] as f32,
+                    (f64::from(p[2]) - ground_z_m) as f32,
+                ]
+            })
+            .collect();
+        let local = cap_points(&raw, params.voxel_m, params.max_aggregate_points);
+        let bev_site = local
+            .iter()
+            .map(|p| site_from_object.apply([f64::from(p[0]), f64::from(p[1])]))
+            .collect();
+        Self {
+            site_from_object,
+            ground_z_m,
+            local,
+            bev_site,
+            num_points: object.num_points,
+            score: object.score,
+            length_m: f.length_m,
+        }
+    }
+
+    /// BEV of the local points.
+    pub fn local_bev(&self) -> Vec<[f64; 2]> {
+        self.local
+            .iter()
+            .map(|p| [f64::from(p[0]), f64::from(p[1])])
+            .collect()
+    }
+}
+
+/// The two faces along one axis: the `q` and `1 - q` quantiles of the projections, each moved to
+/// the median of the projections within `band_m` inside it (a face's points scatter around it by
+/// the range noise, so the extreme quantiles sit outside it); `band_m <= 0`: the quantiles.
+fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)> {
+    let lo = quantile(values, q)?;
+    let hi = quantile(values, 1.0 - q)?;
+    if band_m <= 0.0 {
+        return Some((lo, hi));
+    }
+    // `values` is sorted by `quantile`.
+    let lo_band: Vec<f64> = values
+        .iter()
+        .copied()
+        .filter(|v| *v <= lo + band_m)
+        .collect();
+    let hi_band: Vec<f64> = values
+        .iter()
+        .copied()
+        .filter(|v| *v >= hi - band_m)
+        .collect();
+    let median = |v: &[f64]| v.get(v.len() / 2).copied();
+    Some((median(&lo_band)?, median(&hi_band)?))
+}
+
+/// The box fitted to an aggregate (object frame): `object_from_box` and `[l, w, h]`. The heading
+/// comes from the L-shape search; the extents along it are the `extent_quantile` and
+/// `1 - extent_quantile` quantiles of the projections (0: min and max), so a few stray points of
+/// a misaligned instance do not inflate the box.
+pub(super) fn fit_aggregate(
+    points: &[[f32; 3]],
+    height_quantile: f64,
+    extent_quantile: f64,
+    edge_band_m: f64,
+) -> Option<(Pose2, [f64; 3])> {
+    let idx: Vec<u32> = (0..points.len() as u32).collect();
+    let b = fit_l_shape(points, &idx, Some(0.0), &LShapeParams::default()).ok()?;
+    let mut z: Vec<f64> = points.iter().map(|p| f64::from(p[2])).collect();
+    let height = quantile(&mut z, height_quantile)?.max(0.1);
+    if extent_quantile <= 0.0 {
+        return Some((
+            Pose2::new(b.centre[0], b.centre[1], b.yaw),
+            [b.length_m, b.width_m, height],
+        ));
+    }
+    let (s, c) = b.yaw.sin_cos();
+    let mut along: Vec<f64> = Vec::with_capacity(points.len());
+    let mut across: Vec<f64> = Vec::with_capacity(points.len());
+    for p in points {
+        let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+        along.push(c * x + s * y);
+        across.push(-s * x + c * y);
+    }
+    let (lo1, hi1) = face_positions(&mut along, extent_quantile, edge_band_m)?;
+    let (lo2, hi2) = face_positions(&mut across, extent_quantile, edge_band_m)?;
+    let (m1, m2) = (0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2));
+    let centre = [c * m1 - s * m2, s * m1 + c * m2];
+    let (e1, e2) = (hi1 - lo1, hi2 - lo2);
+    let (length, width, yaw) = if e1 >= e2 {
+        (e1, e2, b.yaw)
+    } else {
+        (e2, e1, wrap_half_pi(b.yaw + std::f64::consts::FRAC_PI_2))
+    };
+    Some((
+        Pose2::new(centre[0], centre[1], yaw),
+        [length.max(0.1), width.max(0.1), height],
+    ))
+}
+
+/// The pose of the fixed-size box of an instance: propagated `site_from_object * object_from_ref
+/// * ref_from_box`, then (optionally) re-solved on the instance's points.
+pub(super) fn instance_box_pose(
+    inst: &Instance,
+    ref_from_object: Pose2,
+    ref_from_box: Pose2,
+    size_lwh_m: [f64; 3],
+    resolve: bool,
+    pose_params: &super::PoseParams,
+) -> Pose2 {
+    let propagated = inst
+        .site_from_object
+        .compose(&ref_from_object.inverse())
+        .compose(&ref_from_box);
+    if !resolve {
+        return propagated;
+    }
+    let fit = fit_fixed_size_pose(
+        &inst.bev_site,
+        size_lwh_m[0],
+        size_lwh_m[1],
+        propagated,
+        pose_params,
+    );
+    // A re-solve that wandered off (too few points near the boundary) keeps the propagated pose.
+    let shift = (fit.pose.x_m - propagated.x_m).hypot(fit.pose.y_m - propagated.y_m);
+    if fit.inlier_fraction < 0.3 || shift > 0.5 * size_lwh_m[0] {
+        propagated
+    } else {
+        fit.pose
+    }
+}
+
+/// BEV of 3D points.
+pub(super) fn bev_of(points: &[[f32; 3]]) -> Vec<[f64; 2]> {
+    points
+        .iter()
+        .map(|p| [f64::from(p[0]), f64::from(p[1])])
+        .collect()
+}
+
+/// Slope of `values` over `t_s` (least-squares line); `None` without two distinct times.
+fn slope(t_s: &[f64], values: &[f64]) -> Option<f64> {
+    let n = t_s.len() as f64;
+    if t_s.len() < 2 {
+        return None;
+    }
+    let tm = t_s.iter().sum::<f64>() / n;
+    let vm = values.iter().sum::<f64>() / n;
+    let (mut num, mut den) = (0.0, 0.0);
+    for (t, v) in t_s.iter().zip(values) {
+        num += (t - tm) * (v - vm);
+        den += (t - tm) * (t - tm);
+    }
+    (den > 1e-12).then(|| num / den)
+}
+
+/// Looks up a frame by stamp in frames sorted by stamp.
+fn frame_at(
+    frames: &[FrameObjects],
+    track_id: u32,
+    stamp_ns: i64,
+) -> Result<&FrameObjects, RefineError> {
+    frames
+        .binary_search_by_key(&stamp_ns, |f| f.stamp_ns)
+        .ok()
+        .and_then(|i| frames.get(i))
+        .ok_or(RefineError::UnknownFrame { track_id, stamp_ns })
+}
+
+/// Refines every tracklet with at least `min_tracklet_hits` matched detections; `frames` must be
+/// sorted by stamp and hold every frame the tracklets refer to. Tracks come out in tracklet order,
+/// each with one box per frame (coasting frames interpolated when `fill_coasting`).
+pub fn refine_offline(
+    tracklets: &[Tracklet],
+    frames: &[FrameObjects],
+    params: &RefineParams,
+) -> Result<Vec<RefinedTrack>, RefineError> {
+    params.validate()?;
+    let mut out = Vec::new();
+    for t in tracklets {
+        if t.hits < params.min_tracklet_hits {
+            continue;
+        }
+        if let Some(r) = refine_tracklet(t, frames, params)? {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+/// Per-entry working state.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    stamp_ns: i64,
+    pose: Option<Pose2>,
+    z_m: f64,
+    velocity_mps: [f64; 2],
+    num_points: u32,
+    interpolated: bool,
+}
+
+fn refine_tracklet(
+    t: &Tracklet,
+    frames: &[FrameObjects],
+    params: &RefineParams,
+) -> Result<Option<RefinedTrack>, RefineError> {
+    // 1. Instances in their box frames.
+    let mut instances: Vec<(usize, Instance)> = Vec::new();
+    for (k, e) in t.entries.iter().enumerate() {
+        let Some(index) = e.detection else { continue };
+        let frame = frame_at(frames, t.id, e.stamp_ns)?;
+        let object = frame
+            .objects
+            .get(index)
+            .ok_or(RefineError::UnknownDetection {
+                track_id: t.id,
+                stamp_ns: e.stamp_ns,
+                index,
+            })?;
+        instances.push((k, Instance::new(object, e.bbox.yaw_rad, params)));
+    }
+    let Some(reference) = instances
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.1.num_points.cmp(&b.1.1.num_points).then(b.0.cmp(&a.0)))
+        .map(|(i, _)| i)
+    else {
+        return Ok(None);
+    };
+
+    // 2. ICP of every instance to the reference (or to the aggregate grown outward from it), in
+    // BEV, then 3. the aggregate.
+    let max_length_m = instances[reference].1.length_m * params.max_instance_length_ratio;
+    let mut ref_from_object = vec![Pose2::IDENTITY; instances.len()];
+    let mut aligned = vec![false; instances.len()];
+    aligned[reference] = true;
+    let mut agg: Vec<[f32; 3]> = instances[reference].1.local.clone();
+    let add = |agg: &mut Vec<[f32; 3]>, inst: &Instance, ro: Pose2| {
+        agg.extend(inst.local.iter().map(|p| {
+            let q = ro.apply([f64::from(p[0]), f64::from(p[1])]);
+            [q[0] as f32, q[1] as f32, p[2]]
+        }));
+    };
+    match params.align {
+        AlignTarget::Reference => {
+            let target = BevTarget::new(instances[reference].1.local_bev());
+            for (i, (_, inst)) in instances.iter().enumerate() {
+                if i == reference || inst.length_m > max_length_m {
+                    continue;
+                }
+                let r = icp_bev(&target, &inst.local_bev(), Pose2::IDENTITY, &params.icp);
+                if r.converged {
+                    ref_from_object[i] = r.target_from_source;
+                    aligned[i] = true;
+                    add(&mut agg, inst, r.target_from_source);
+                }
+            }
+        }
+        AlignTarget::GrowingAggregate => {
+            // Outward from the reference in time, alternating sides; each instance starts from
+            // the transform of its aligned neighbour towards the reference (consecutive boxes
+            // share their bias), and is aligned to everything aligned so far.
+            let n = instances.len();
+            let mut order = Vec::with_capacity(n);
+            for d in 1..n {
+                if reference >= d {
+                    order.push((reference - d, reference - d + 1));
+                }
+                if reference + d < n {
+                    order.push((reference + d, reference + d - 1));
+                }
+            }
+            let mut target = BevTarget::new(bev_of(&agg));
+            let mut last_init = vec![Pose2::IDENTITY; n];
+            let mut added = 0_usize;
+            for (i, towards) in order {
+                let init = if aligned[towards] {
+                    ref_from_object[towards]
+                } else {
+                    last_init[towards]
+                };
+                last_init[i] = init;
+                let inst = &instances[i].1;
+                if inst.length_m > max_length_m {
+                    continue;
+                }
+                let r = icp_bev(&target, &inst.local_bev(), init, &params.icp);
+                if r.converged {
+                    ref_from_object[i] = r.target_from_source;
+                    aligned[i] = true;
+                    add(&mut agg, inst, r.target_from_source);
+                    added += 1;
+                    // The target follows the aggregate every few instances (bounds the cost).
+                    if added.is_multiple_of(GROWING_TARGET_EVERY) || added < GROWING_TARGET_EVERY {
+                        if agg.len() > 2 * params.max_aggregate_points {
+                            agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
+                        }
+                        target = BevTarget::new(bev_of(&agg));
+                    }
+                }
+            }
+        }
+    }
+    let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
+    let Some((ref_from_box, size)) = fit_aggregate(
+        &agg,
+        params.height_quantile,
+        params.extent_quantile,
+        params.edge_band_m,
+    ) else {
+        return Ok(None);
+    };
+
+    // 4. Per instance pose with the size fixed.
+    let mut slots: Vec<Slot> = t
+        .entries
+        .iter()
+        .map(|e| Slot {
+            stamp_ns: e.stamp_ns,
+            pose: None,
+            z_m: e.bbox.center_m[2],
+            velocity_mps: [e.velocity_mps[0], e.velocity_mps[1]],
+            num_points: 0,
+            interpolated: false,
+        })
+        .collect();
+    for (i, (k, inst)) in instances.iter().enumerate() {
+        let mut pose = instance_box_pose(
+            inst,
+            ref_from_object[i],
+            ref_from_box,
+            size,
+            params.resolve_pose,
+            &params.pose,
+        );
+        pose.yaw_rad = align_yaw(pose.yaw_rad, t.entries[*k].bbox.yaw_rad);
+        slots[*k].pose = Some(pose);
+        slots[*k].z_m = inst.ground_z_m + 0.5 * size[2];
+        slots[*k].num_points = inst.num_points;
+    }
+
+    // 5. Velocity from the refined centres.
+    if let VelocitySource::Centred { half_window } = params.velocity {
+        let matched: Vec<(usize, Pose2, i64)> = slots
+            .iter()
+            .enumerate()
+            .filter_map(|(k, s)| s.pose.map(|p| (k, p, s.stamp_ns)))
+            .collect();
+        for (k, slot) in slots.iter_mut().enumerate() {
+            let near: Vec<&(usize, Pose2, i64)> = matched
+                .iter()
+                .filter(|m| m.0.abs_diff(k) <= half_window)
+                .collect();
+            let ts: Vec<f64> = near.iter().map(|m| m.2 as f64 / NS_PER_S).collect();
+            let xs: Vec<f64> = near.iter().map(|m| m.1.x_m).collect();
+            let ys: Vec<f64> = near.iter().map(|m| m.1.y_m).collect();
+            if let (Some(vx), Some(vy)) = (slope(&ts, &xs), slope(&ts, &ys)) {
+                slot.velocity_mps = [vx, vy];
+            }
+        }
+    }
+
+    // 6. Heading: along the motion where the object moves, carried to its slow frames.
+    let moving: Vec<(usize, f64)> = slots
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.velocity_mps[0].hypot(s.velocity_mps[1]) >= params.heading_min_speed_mps)
+        .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
+        .collect();
+    let resolved = t.heading_resolved || !moving.is_empty();
+    for (k, slot) in slots.iter_mut().enumerate() {
+        let Some(pose) = slot.pose.as_mut() else {
+            continue;
+        };
+        let reference_yaw = moving
+            .iter()
+            .min_by_key(|m| m.0.abs_diff(k))
+            .map(|m| m.1)
+            .unwrap_or(t.entries[k].bbox.yaw_rad);
+        pose.yaw_rad = align_yaw(pose.yaw_rad, reference_yaw);
+        pose.yaw_rad = if resolved {
+            wrap_pi(pose.yaw_rad)
+        } else {
+            wrap_half_pi(pose.yaw_rad)
+        };
+    }
+
+    // 7. Stationary stretches: one pose each.
+    let stationary: Vec<bool> = slots
+        .iter()
+        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) < params.stationary_speed_mps)
+        .collect();
+    let mut k = 0;
+    while k < slots.len() {
+        if !stationary[k] {
+            k += 1;
+            continue;
+        }
+        let start = k;
+        while k < slots.len() && stationary[k] {
+            k += 1;
+        }
+        let run = start..k;
+        if run.len() < params.min_stationary_frames {
+            continue;
+        }
+        let members: Vec<(usize, &Instance)> = instances
+            .iter()
+            .filter(|(e, _)| run.contains(e))
+            .map(|(e, inst)| (*e, inst))
+            .collect();
+        let Some(first) = members.first().and_then(|(e, _)| slots[*e].pose) else {
+            continue;
+        };
+        let n = members.len() as f64;
+        let (mut cx, mut cy, mut cz, mut sy, mut cyaw) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for (e, _) in &members {
+            if let Some(p) = slots[*e].pose {
+                cx += p.x_m / n;
+                cy += p.y_m / n;
+                // Mean direction modulo pi (doubled angles), aligned back to the first's.
+                sy += (2.0 * p.yaw_rad).sin();
+                cyaw += (2.0 * p.yaw_rad).cos();
+            }
+            cz += slots[*e].z_m / n;
+        }
+        let mean_yaw = align_yaw(0.5 * sy.atan2(cyaw), first.yaw_rad);
+        let mut pose = Pose2::new(cx, cy, mean_yaw);
+        if params.resolve_pose {
+            let pts: Vec<[f64; 2]> = members
+                .iter()
+                .flat_map(|(_, inst)| inst.bev_site.iter().copied())
+                .collect();
+            let pts = stride_subsample(&pts, params.pose.max_points * 2);
+            let fit = fit_fixed_size_pose(&pts, size[0], size[1], pose, &params.pose);
+            if fit.inlier_fraction >= 0.3
+                && (fit.pose.x_m - cx).hypot(fit.pose.y_m - cy) < 0.5 * size[0]
+            {
+                pose = fit.pose;
+                pose.yaw_rad = align_yaw(pose.yaw_rad, mean_yaw);
+            }
+        }
+        if resolved {
+            pose.yaw_rad = wrap_pi(pose.yaw_rad);
+        } else {
+            pose.yaw_rad = wrap_half_pi(pose.yaw_rad);
+        }
+        for e in run {
+            if slots[e].pose.is_some() {
+                slots[e].pose = Some(pose);
+                slots[e].z_m = cz;
+                slots[e].velocity_mps = [0.0, 0.0];
+            }
+        }
+    }
+
+    // 8. Coasting frames: interpolated between the neighbouring refined poses.
+    if params.fill_coasting {
+        let matched: Vec<usize> = (0..slots.len())
+            .filter(|&k| slots[k].pose.is_some())
+            .collect();
+        for pair in matched.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            let (Some(pa), Some(pb)) = (slots[a].pose, slots[b].pose) else {
+                continue;
+            };
+            let (sa, sb) = (slots[a], slots[b]);
+            let span = (sb.stamp_ns - sa.stamp_ns) as f64;
+            for slot in slots.iter_mut().take(b).skip(a + 1) {
+                let w = if span > 0.0 {
+                    (slot.stamp_ns - sa.stamp_ns) as f64 / span
+                } else {
+                    0.5
+                };
+                let dyaw = wrap_pi(pb.yaw_rad - pa.yaw_rad);
+                let mut yaw = pa.yaw_rad + w * dyaw;
+                yaw = if resolved {
+                    wrap_pi(yaw)
+                } else {
+                    wrap_half_pi(yaw)
+                };
+                slot.pose = Some(Pose2::new(
+                    pa.x_m + w * (pb.x_m - pa.x_m),
+                    pa.y_m + w * (pb.y_m - pa.y_m),
+                    yaw,
+                ));
+                slot.z_m = sa.z_m + w * (sb.z_m - sa.z_m);
+                slot.velocity_mps = [
+                    sa.velocity_mps[0] + w * (sb.velocity_mps[0] - sa.velocity_mps[0]),
+                    sa.velocity_mps[1] + w * (sb.velocity_mps[1] - sa.velocity_mps[1]),
+                ];
+                slot.interpolated = true;
+            }
+        }
+    }
+
+    // 9. Score and boxes.
+    let n_aligned = aligned.iter().filter(|a| **a).count();
+    let score = tracklet_score(
+        t.score,
+        t.hits,
+        n_aligned as f64 / instances.len() as f64,
+        params.score_length_scale,
+    );
+    let boxes = slots
+        .iter()
+        .filter_map(|s| {
+            let p = s.pose?;
+            Some(RefinedBox {
+                stamp_ns: s.stamp_ns,
+                track_id: t.id,
+                centre_m: [p.x_m, p.y_m, s.z_m],
+                length_m: size[0],
+                width_m: size[1],
+                height_m: size[2],
+                yaw_rad: p.yaw_rad,
+                velocity_mps: s.velocity_mps,
+                score: if s.interpolated {
+                    score * params.interpolated_score_factor
+                } else {
+                    score
+                },
+                num_points: s.num_points,
+                interpolated: s.interpolated,
+            })
+        })
+        .collect();
+    Ok(Some(RefinedTrack {
+        track_id: t.id,
+        size_lwh_m: size,
+        score,
+        aggregate_points: agg.len(),
+        aligned_instances: n_aligned,
+        instances: instances.len(),
+        boxes,
+    }))
+}

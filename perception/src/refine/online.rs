@@ -1,0 +1,251 @@
+//! Online (causal) refinement for a live node: the same steps as offline with only the instances
+//! seen so far.
+//!
+//! Per confirmed track the refiner keeps a growing aggregate in the frame of the track's first
+//! refined instance, capped at `max_aggregate_points` (voxel side doubled until it fits). Each
+//! frame, the new instance is aligned to the aggregate by BEV ICP, added, the aggregate's box is
+//! refitted (the dimension so far), and the instance's pose is re-solved with it fixed. The cost
+//! per track and frame is bounded by the caps (ICP source points, aggregate points, pose points),
+//! and the box comes out in the same frame (no added latency).
+//!
+//! How it differs from [`super::refine_offline`]:
+//! - the reference is the first instance, not the largest, and early boxes use the dimension of
+//!   a partial aggregate (it grows as the object turns and passes the sensors);
+//! - the velocity is the tracker's Kalman velocity (causal), not centred differences;
+//! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
+//!   a track may still be modulo pi;
+//! - a stationary object's box is the running mean of its poses since it stopped (stable, but it
+//!   moves slightly while the mean settles), not one pose for the whole stretch;
+//! - the first `min_hits - 1` frames of a track (before the tracker confirms it) get no box, and no
+//!   length filter is possible; a coasting frame gets the last refined pose moved by the velocity
+//!   (extrapolation) instead of an interpolation.
+
+use std::collections::BTreeMap;
+
+use crate::discovery::DiscoveredObject;
+use crate::track::{TrackOutput, align_yaw, wrap_half_pi, wrap_pi};
+
+use super::geom::{Pose2, cap_points};
+use super::icp::{BevTarget, icp_bev};
+use super::offline::{Instance, bev_of, fit_aggregate, instance_box_pose};
+use super::{RefineError, RefineParams, RefinedBox, tracklet_score};
+
+/// Nanoseconds per second.
+const NS_PER_S: f64 = 1e9;
+
+#[derive(Debug, Clone)]
+struct OnlineTrack {
+    aggregate: Vec<[f32; 3]>,
+    target: BevTarget,
+    agg_from_box: Pose2,
+    size_lwh_m: [f64; 3],
+    hits: u32,
+    aligned: u32,
+    score_sum: f64,
+    last: Option<(i64, Pose2, f64)>,
+    /// Running sums over the current stationary run: x, y, sin 2yaw, cos 2yaw, z, count.
+    still: Option<[f64; 6]>,
+}
+
+/// The causal refiner; feed it the tracker's outputs and the frame's objects every frame.
+#[derive(Debug, Clone)]
+pub struct OnlineRefiner {
+    params: RefineParams,
+    tracks: BTreeMap<u32, OnlineTrack>,
+}
+
+impl OnlineRefiner {
+    /// A refiner with validated parameters.
+    pub fn new(params: RefineParams) -> Result<Self, RefineError> {
+        params.validate()?;
+        Ok(Self {
+            params,
+            tracks: BTreeMap::new(),
+        })
+    }
+
+    /// Tracks with refinement state.
+    pub fn num_tracks(&self) -> usize {
+        self.tracks.len()
+    }
+
+    /// The largest aggregate held (points), for checking the cap.
+    pub fn max_aggregate_len(&self) -> usize {
+        self.tracks
+            .values()
+            .map(|t| t.aggregate.len())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Refines one frame: `outputs` are the tracker's confirmed tracks of the frame, `objects` the
+    /// frame's discovered objects their `detection` indices point into. Returns one box per output
+    /// (coasting ones extrapolated), by track id. State of tracks no longer reported is dropped.
+    pub fn update(
+        &mut self,
+        stamp_ns: i64,
+        outputs: &[TrackOutput],
+        objects: &[DiscoveredObject],
+    ) -> Vec<RefinedBox> {
+        let p = self.params;
+        let mut ids: Vec<u32> = outputs.iter().map(|o| o.id).collect();
+        ids.sort_unstable();
+        self.tracks.retain(|id, _| ids.binary_search(id).is_ok());
+        let mut sorted: Vec<&TrackOutput> = outputs.iter().collect();
+        sorted.sort_by_key(|o| o.id);
+        let mut out = Vec::with_capacity(sorted.len());
+        for o in sorted {
+            let resolved = o.heading_resolved;
+            let wrap = |y: f64| {
+                if resolved {
+                    wrap_pi(y)
+                } else {
+                    wrap_half_pi(y)
+                }
+            };
+            let velocity_mps = [o.velocity_mps[0], o.velocity_mps[1]];
+            let object = o.detection.and_then(|i| objects.get(i));
+            let Some(object) = object else {
+                // Coasting: the last refined pose moved by the velocity.
+                if let Some(track) = self.tracks.get(&o.id)
+                    && let Some((t0, pose, z)) = track.last
+                {
+                    let dt_s = (stamp_ns - t0) as f64 / NS_PER_S;
+                    let s = track.size_lwh_m;
+                    out.push(RefinedBox {
+                        stamp_ns,
+                        track_id: o.id,
+                        centre_m: [
+                            pose.x_m + velocity_mps[0] * dt_s,
+                            pose.y_m + velocity_mps[1] * dt_s,
+                            z,
+                        ],
+                        length_m: s[0],
+                        width_m: s[1],
+                        height_m: s[2],
+                        yaw_rad: wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad)),
+                        velocity_mps,
+                        score: o.score * p.interpolated_score_factor,
+                        num_points: 0,
+                        interpolated: true,
+                    });
+                }
+                continue;
+            };
+            let inst = Instance::new(object, o.bbox.yaw_rad, &p);
+            let track = match self.tracks.entry(o.id) {
+                std::collections::btree_map::Entry::Vacant(v) => {
+                    let Some((agg_from_box, size)) = fit_aggregate(
+                        &inst.local,
+                        p.height_quantile,
+                        p.extent_quantile,
+                        p.edge_band_m,
+                    ) else {
+                        continue;
+                    };
+                    v.insert(OnlineTrack {
+                        target: BevTarget::new(bev_of(&inst.local)),
+                        aggregate: cap_points(
+                            &inst.local,
+                            p.voxel_m,
+                            p.online_max_aggregate_points,
+                        ),
+                        agg_from_box,
+                        size_lwh_m: size,
+                        hits: 0,
+                        aligned: 0,
+                        score_sum: 0.0,
+                        last: None,
+                        still: None,
+                    })
+                }
+                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            };
+            track.hits += 1;
+            track.score_sum += inst.score;
+            let mut agg_from_object = Pose2::IDENTITY;
+            if track.hits == 1 {
+                track.aligned += 1;
+            } else if inst.length_m <= track.size_lwh_m[0] * p.max_instance_length_ratio {
+                let r = icp_bev(
+                    &track.target,
+                    &inst.local_bev(),
+                    Pose2::IDENTITY,
+                    &p.online_icp,
+                );
+                if r.converged {
+                    track.aligned += 1;
+                    agg_from_object = r.target_from_source;
+                    track.aggregate.extend(inst.local.iter().map(|q| {
+                        let a = agg_from_object.apply([f64::from(q[0]), f64::from(q[1])]);
+                        [a[0] as f32, a[1] as f32, q[2]]
+                    }));
+                    track.aggregate =
+                        cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
+                    // The target and the box follow the aggregate every few instances.
+                    if track.aligned.is_multiple_of(p.online_refit_every.max(1)) {
+                        track.target = BevTarget::new(bev_of(&track.aggregate));
+                        if let Some((agg_from_box, size)) = fit_aggregate(
+                            &track.aggregate,
+                            p.height_quantile,
+                            p.extent_quantile,
+                            p.edge_band_m,
+                        ) {
+                            track.agg_from_box = agg_from_box;
+                            track.size_lwh_m = size;
+                        }
+                    }
+                }
+            }
+            let size = track.size_lwh_m;
+            let mut pose = instance_box_pose(
+                &inst,
+                agg_from_object,
+                track.agg_from_box,
+                size,
+                p.resolve_pose,
+                &p.online_pose,
+            );
+            pose.yaw_rad = wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad));
+            let mut z = inst.ground_z_m + 0.5 * size[2];
+            let mut v = velocity_mps;
+            if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
+                let s = track.still.get_or_insert([0.0; 6]);
+                s[0] += pose.x_m;
+                s[1] += pose.y_m;
+                s[2] += (2.0 * pose.yaw_rad).sin();
+                s[3] += (2.0 * pose.yaw_rad).cos();
+                s[4] += z;
+                s[5] += 1.0;
+                let n = s[5];
+                let yaw = align_yaw(0.5 * s[2].atan2(s[3]), pose.yaw_rad);
+                pose = Pose2::new(s[0] / n, s[1] / n, wrap(yaw));
+                z = s[4] / n;
+                v = [0.0, 0.0];
+            } else {
+                track.still = None;
+            }
+            track.last = Some((stamp_ns, pose, z));
+            let score = tracklet_score(
+                track.score_sum / f64::from(track.hits),
+                o.hits,
+                f64::from(track.aligned) / f64::from(track.hits),
+                p.score_length_scale,
+            );
+            out.push(RefinedBox {
+                stamp_ns,
+                track_id: o.id,
+                centre_m: [pose.x_m, pose.y_m, z],
+                length_m: size[0],
+                width_m: size[1],
+                height_m: size[2],
+                yaw_rad: pose.yaw_rad,
+                velocity_mps: v,
+                score,
+                num_points: inst.num_points,
+                interpolated: false,
+            });
+        }
+        out
+    }
+}

@@ -1,0 +1,249 @@
+//! Unit tests of offline and online refinement on synthetic tracklets.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::*;
+use crate::boxfit::FittedBox;
+use crate::eval::iou::RotatedBox;
+use crate::track::{TrackOutput, Tracklet, TrackletEntry, wrap_half_pi, wrap_pi};
+
+/// Seed of the synthetic point noise.
+const NOISE_SEED: u64 = 7;
+/// 10 Hz.
+const FRAME_NS: i64 = 100_000_000;
+
+/// A 4.5 x 1.8 x 1.5 m car at `(x, y, yaw)`: its four sides (every 10 cm, 4 rows) and roof, with
+/// 1 cm noise; its detection box is off by `box_offset_m` along x (a partial-view bias).
+fn car(rng: &mut ChaCha8Rng, x: f64, y: f64, yaw: f64, box_offset_m: f64) -> DiscoveredObject {
+    let mut local = Vec::new();
+    let mut n = || rng.gen_range(-0.01..0.01);
+    for i in 0..=45 {
+        for k in 0..4 {
+            let z = 0.3 + 0.3 * k as f64;
+            local.push([-2.25 + 0.1 * i as f64, -0.9 + n(), z]);
+            local.push([-2.25 + 0.1 * i as f64, 0.9 + n(), z]);
+        }
+    }
+    for j in 0..=18 {
+        for k in 0..4 {
+            let z = 0.3 + 0.3 * k as f64;
+            local.push([2.25 + n(), -0.9 + 0.1 * j as f64, z]);
+            local.push([-2.25 + n(), -0.9 + 0.1 * j as f64, z]);
+        }
+    }
+    for i in 0..20 {
+        local.push([-1.0 + 0.1 * i as f64, 0.0, 1.5]);
+    }
+    let site_from_car = Pose2::new(x, y, yaw);
+    let points: Vec<[f32; 3]> = local
+        .iter()
+        .map(|p| {
+            let q = site_from_car.apply([p[0], p[1]]);
+            [q[0] as f32, q[1] as f32, p[2] as f32]
+        })
+        .collect();
+    let centre = site_from_car.apply([box_offset_m, 0.0]);
+    DiscoveredObject {
+        fitted: FittedBox {
+            centre: [centre[0], centre[1], 0.75],
+            length_m: 4.5,
+            width_m: 1.8,
+            height_m: 1.5,
+            yaw: wrap_half_pi(yaw),
+            criterion_value: 0.0,
+        },
+        score: 0.8,
+        num_points: points.len() as u32,
+        num_sensors: 1,
+        num_frames: 1,
+        sources: Vec::new(),
+        points,
+    }
+}
+
+/// A tracklet over `frames`, one object per frame (index 0), the tracker's yaw modulo pi.
+fn tracklet(frames: &[FrameObjects], velocity_mps: [f64; 2]) -> Tracklet {
+    let entries = frames
+        .iter()
+        .map(|f| {
+            let o = &f.objects[0].fitted;
+            TrackletEntry {
+                stamp_ns: f.stamp_ns,
+                detection: Some(0),
+                bbox: RotatedBox {
+                    center_m: o.centre,
+                    length_m: o.length_m,
+                    width_m: o.width_m,
+                    height_m: o.height_m,
+                    yaw_rad: o.yaw,
+                },
+                velocity_mps: [velocity_mps[0], velocity_mps[1], 0.0],
+            }
+        })
+        .collect();
+    Tracklet {
+        id: 1,
+        entries,
+        hits: frames.len() as u32,
+        score: 0.8,
+        heading_resolved: false,
+    }
+}
+
+fn moving_car_frames(n: usize, velocity_mps: [f64; 2], yaw: f64) -> Vec<FrameObjects> {
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED);
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 0.1;
+            let offset = if k % 2 == 0 { 0.15 } else { -0.1 };
+            FrameObjects {
+                stamp_ns: k as i64 * FRAME_NS,
+                objects: vec![car(
+                    &mut rng,
+                    10.0 + velocity_mps[0] * t,
+                    5.0 + velocity_mps[1] * t,
+                    yaw,
+                    offset,
+                )],
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn stationary_stretch_gives_one_pose() {
+    let frames = moving_car_frames(12, [0.0, 0.0], 0.3);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let boxes = &tracks[0].boxes;
+    assert_eq!(boxes.len(), 12);
+    for b in boxes {
+        assert_eq!(b.centre_m, boxes[0].centre_m);
+        assert_eq!(b.yaw_rad, boxes[0].yaw_rad);
+        assert_eq!(b.velocity_mps, [0.0, 0.0]);
+    }
+    // The one pose is the car's, not the detections' biased boxes.
+    assert!((boxes[0].centre_m[0] - 10.0).abs() < 0.05, "{:?}", boxes[0]);
+    assert!((boxes[0].centre_m[1] - 5.0).abs() < 0.05, "{:?}", boxes[0]);
+}
+
+#[test]
+fn heading_follows_motion_and_velocity_comes_from_refined_centres() {
+    // Driving towards -x: the boxes say yaw 0 (modulo pi); the motion says pi.
+    let v = [-6.0, 0.0];
+    let frames = moving_car_frames(15, v, std::f64::consts::PI);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    for b in &tracks[0].boxes {
+        assert!(
+            (wrap_pi(b.yaw_rad - std::f64::consts::PI)).abs() < 0.05,
+            "{b:?}"
+        );
+        assert!((b.velocity_mps[0] - v[0]).abs() < 0.3, "{b:?}");
+        assert!(b.velocity_mps[1].abs() < 0.3, "{b:?}");
+    }
+}
+
+#[test]
+fn aggregate_dimension_and_poses_recover_the_car_despite_biased_boxes() {
+    let frames = moving_car_frames(10, [3.0, 2.0], (2.0_f64).atan2(3.0));
+    let t = tracklet(&frames, [3.0, 2.0]);
+    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let r = &tracks[0];
+    assert!((r.size_lwh_m[0] - 4.5).abs() < 0.1, "{:?}", r.size_lwh_m);
+    assert!((r.size_lwh_m[1] - 1.8).abs() < 0.08, "{:?}", r.size_lwh_m);
+    for (b, f) in r.boxes.iter().zip(&frames) {
+        let k = (f.stamp_ns / FRAME_NS) as f64 * 0.1;
+        let (x, y) = (10.0 + 3.0 * k, 5.0 + 2.0 * k);
+        assert!((b.centre_m[0] - x).hypot(b.centre_m[1] - y) < 0.06, "{b:?}");
+    }
+}
+
+#[test]
+fn short_tracklets_are_dropped() {
+    let frames = moving_car_frames(4, [0.0, 0.0], 0.0);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let params = RefineParams {
+        min_tracklet_hits: 5,
+        ..RefineParams::default()
+    };
+    assert!(refine_offline(&[t], &frames, &params).unwrap().is_empty());
+}
+
+#[test]
+fn coasting_frame_is_interpolated_between_refined_poses() {
+    let frames = moving_car_frames(9, [5.0, 0.0], 0.0);
+    let mut t = tracklet(&frames, [5.0, 0.0]);
+    t.entries[4].detection = None;
+    t.hits -= 1;
+    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let b = &tracks[0].boxes;
+    assert_eq!(b.len(), 9);
+    assert!(b[4].interpolated && b[4].num_points == 0);
+    let mid = 0.5 * (b[3].centre_m[0] + b[5].centre_m[0]);
+    assert!((b[4].centre_m[0] - mid).abs() < 1e-9);
+    assert!(b[4].score < b[3].score);
+}
+
+#[test]
+fn unknown_frame_is_a_typed_error() {
+    let frames = moving_car_frames(6, [0.0, 0.0], 0.0);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let err = refine_offline(&[t], &frames[1..], &RefineParams::default()).unwrap_err();
+    assert!(
+        matches!(err, RefineError::UnknownFrame { stamp_ns: 0, .. }),
+        "{err}"
+    );
+}
+
+#[test]
+fn invalid_parameter_names_its_key() {
+    let params = RefineParams {
+        height_quantile: 0.1,
+        ..RefineParams::default()
+    };
+    let e = OnlineRefiner::new(params).unwrap_err().to_string();
+    assert!(e.contains("height_quantile"), "{e}");
+}
+
+#[test]
+fn online_refiner_grows_a_bounded_aggregate_and_keeps_one_box_per_track() {
+    let frames = moving_car_frames(20, [4.0, 0.0], 0.0);
+    let params = RefineParams::default();
+    let mut online = OnlineRefiner::new(params).unwrap();
+    let mut last = Vec::new();
+    for f in &frames {
+        let o = &f.objects[0].fitted;
+        let out = TrackOutput {
+            id: 3,
+            bbox: RotatedBox {
+                center_m: o.centre,
+                length_m: o.length_m,
+                width_m: o.width_m,
+                height_m: o.height_m,
+                yaw_rad: 0.0,
+            },
+            velocity_mps: [4.0, 0.0, 0.0],
+            detection: Some(0),
+            hits: 5,
+            age_frames: 5,
+            time_since_hit_s: 0.0,
+            score: 0.8,
+            heading_resolved: true,
+        };
+        last = online.update(f.stamp_ns, &[out], &f.objects);
+        assert_eq!(last.len(), 1);
+    }
+    let b = last[0];
+    // Online, the aggregate is longer than the car by up to a few decimetres (instances aligned
+    // with fewer ICP iterations, each error kept in the growing aggregate).
+    assert!(
+        (b.length_m - 4.5).abs() < 0.3 && (b.width_m - 1.8).abs() < 0.1,
+        "{b:?}"
+    );
+    assert!(online.max_aggregate_len() <= params.online_max_aggregate_points);
+    // A track that is no longer reported loses its state.
+    online.update(frames.len() as i64 * FRAME_NS, &[], &[]);
+    assert_eq!(online.num_tracks(), 0);
+}
