@@ -104,7 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
     for method in Method::ALL {
         let out = args.out.join("labels").join(method.name());
         let render_dir = args.out.join("render");
-        let is_default = method == Method::Multiscale;
+        let is_default = method == Method::Refined;
         tracing::info!(method = method.name(), "demo: labeling");
         let summary = label::run(label::Args {
             bag: sim_dir.join("bag"),

@@ -29,9 +29,12 @@ use rsu_perception::discovery::{
 };
 use rsu_perception::flow::FlowParams;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
+use rsu_perception::refine::{FrameObjects, OnlineRefiner, RefineParams, refine_offline};
+use rsu_perception::refine::{discovery_box, track_box};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
 use rsu_perception::sim::SiteDescription;
 use rsu_perception::sync::{ApproxSync, Group};
+use rsu_perception::track::{Detection, Tracker, TrackerParams};
 use rsu_perception::transform::{TfTree, isometry_from_ros, transform_points};
 use serde_json::json;
 
@@ -43,8 +46,16 @@ const TF_STATIC_TOPIC: &str = "/tf_static";
 /// Discovery methods: the paper's method and the baselines of its "object discovery" table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Method {
-    /// Multi-scale clustering on the current frame (today's best: without scene flow, aggregating
-    /// earlier frames smears moving vehicles; see `rsu demo`).
+    /// Multi-scale discovery on the current frame, tracked, then refined offline over whole
+    /// tracklets (one size per object, re-solved poses, heading from motion, velocity): the full
+    /// pipeline, today's best labels (see `rsu demo`).
+    Refined,
+    /// Multi-scale discovery, tracked, refined online (causal, growing aggregate per track).
+    Online,
+    /// Multi-scale discovery and the tracker's filtered boxes (track ids, Kalman velocity).
+    Tracked,
+    /// Multi-scale clustering on the current frame (discovery alone; without scene flow,
+    /// aggregating earlier frames smears moving vehicles).
     Multiscale,
     /// Multi-scale clustering on a 3-frame window aggregated as it is (the paper's window, unaligned).
     #[value(name = "multiscale-3f")]
@@ -72,7 +83,10 @@ pub enum Method {
 
 impl Method {
     /// Every method, default first (the order of `rsu demo`'s table).
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 11] = [
+        Method::Refined,
+        Method::Online,
+        Method::Tracked,
         Method::Multiscale,
         Method::Multiscale3f,
         Method::Multiscale3fFlow,
@@ -86,6 +100,9 @@ impl Method {
     /// The name on the command line.
     pub fn name(self) -> &'static str {
         match self {
+            Method::Refined => "refined",
+            Method::Online => "online",
+            Method::Tracked => "tracked",
             Method::Multiscale => "multiscale",
             Method::Multiscale3f => "multiscale-3f",
             Method::Multiscale3fFlow => "multiscale-3f-flow",
@@ -111,7 +128,9 @@ impl Method {
     pub fn params(self, roi_range_m: f32, flow: bool) -> DiscoveryParams {
         let flow = flow || self == Method::Multiscale3fFlow;
         let (clusterer, window_frames) = match self {
-            Method::Multiscale => (Clusterer::MultiScale, 1),
+            Method::Refined | Method::Online | Method::Tracked | Method::Multiscale => {
+                (Clusterer::MultiScale, 1)
+            }
             Method::Multiscale3f | Method::Multiscale3fFlow => (Clusterer::MultiScale, 3),
             Method::Dbscan1f | Method::Modest2t | Method::Modest3t => (Clusterer::SingleScale, 1),
             Method::Dbscan2f => (Clusterer::SingleScale, 2),
@@ -141,7 +160,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Discovery method (the default is the best full pipeline the project has).
-    #[arg(long, value_enum, default_value_t = Method::Multiscale)]
+    #[arg(long, value_enum, default_value_t = Method::Refined)]
     pub method: Method,
     /// Align the earlier frames of a multi-frame window onto the current one by scene flow
     /// (ICP-Flow) before aggregating them.
@@ -379,22 +398,92 @@ fn read_tf_static(reader: &BagReader) -> anyhow::Result<TfTree> {
 
 /// The labels of one frame's objects.
 pub fn boxes_of(stamp_ns: i64, objects: &[DiscoveredObject]) -> Vec<DetectionBox> {
-    let token = DetectionFile::token(stamp_ns);
     objects
         .iter()
         .map(|o| DetectionBox {
-            sample_token: token.clone(),
-            translation: o.fitted.centre,
-            size: [o.fitted.width_m, o.fitted.length_m, o.fitted.height_m],
-            rotation: DetectionBox::rotation_from_yaw(o.fitted.yaw),
-            velocity: [0.0, 0.0],
-            detection_name: VEHICLE.to_string(),
-            detection_score: o.score,
-            attribute_name: String::new(),
-            track_id: None,
             num_pts: Some(o.num_points),
+            ..discovery_box(stamp_ns, o)
         })
         .collect()
+}
+
+/// What follows discovery for the tracking methods.
+struct Stages {
+    tracker: Tracker,
+    online: Option<OnlineRefiner>,
+    /// Every frame's objects, for offline refinement (`refined` only).
+    frames: Option<Vec<FrameObjects>>,
+}
+
+impl Stages {
+    fn new(method: Method) -> anyhow::Result<Option<Self>> {
+        if !matches!(method, Method::Refined | Method::Online | Method::Tracked) {
+            return Ok(None);
+        }
+        Ok(Some(Self {
+            tracker: Tracker::new(TrackerParams::default()).context("tracker parameters")?,
+            online: match method {
+                Method::Online => Some(
+                    OnlineRefiner::new(RefineParams::default()).context("refinement parameters")?,
+                ),
+                _ => None,
+            },
+            frames: (method == Method::Refined).then(Vec::new),
+        }))
+    }
+
+    /// The frame's labels after tracking (and online refinement); offline refinement stores the
+    /// objects and labels nothing until [`Self::finish`].
+    fn frame(
+        &mut self,
+        stamp_ns: i64,
+        objects: Vec<DiscoveredObject>,
+    ) -> anyhow::Result<Vec<DetectionBox>> {
+        let dets: Vec<Detection> = objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection::from_discovered(o, i))
+            .collect();
+        let outputs = self
+            .tracker
+            .update(stamp_ns, &dets)
+            .with_context(|| format!("tracking frame {stamp_ns}"))?;
+        let boxes = if let Some(online) = &mut self.online {
+            online
+                .update(stamp_ns, &outputs, &objects)
+                .iter()
+                .map(|b| b.detection_box())
+                .collect()
+        } else if self.frames.is_some() {
+            Vec::new()
+        } else {
+            outputs.iter().map(|o| track_box(stamp_ns, o)).collect()
+        };
+        if let Some(frames) = &mut self.frames {
+            frames.push(FrameObjects { stamp_ns, objects });
+        }
+        Ok(boxes)
+    }
+
+    /// Offline refinement of the whole sequence into `labels` (`refined` only).
+    fn finish(self, labels: &mut DetectionFile) -> anyhow::Result<()> {
+        let Some(frames) = self.frames else {
+            return Ok(());
+        };
+        let tracklets = self.tracker.finish();
+        let tracks = refine_offline(&tracklets, &frames, &RefineParams::default())
+            .context("offline refinement")?;
+        for t in &tracks {
+            for b in &t.boxes {
+                labels
+                    .results
+                    .entry(DetectionFile::token(b.stamp_ns))
+                    .or_default()
+                    .push(b.detection_box());
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The BEV box of a detection box.
@@ -714,6 +803,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     );
     bar.set_prefix(format!("rsu label ({})", args.method.name()));
     let mut labels = DetectionFile::default();
+    let mut stages = Stages::new(args.method)?;
     let mut times_ms = Vec::new();
     let mut frames = 0_u64;
     let mut boxes = 0_u64;
@@ -722,8 +812,11 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let bag_error = for_each_frame(&reader, &mut src, max_gap_ns, None, &mut missing, |f| {
         let t = Instant::now();
         let (objects, stats) = discoverer.process(&f);
+        let b = match &mut stages {
+            Some(st) => st.frame(f.stamp_ns, objects)?,
+            None => boxes_of(f.stamp_ns, &objects),
+        };
         times_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        let b = boxes_of(f.stamp_ns, &objects);
         boxes += b.len() as u64;
         if let Some(dir) = &args.render
             && frames.is_multiple_of(args.render_every.max(1) as u64)
@@ -762,6 +855,25 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         Ok(())
     })?;
     bar.finish_and_clear();
+    if let Some(st) = stages {
+        let t = Instant::now();
+        st.finish(&mut labels)?;
+        tracing::info!(
+            seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
+            "tracking and refinement finished"
+        );
+    }
+    for boxes in labels.results.values_mut() {
+        boxes.sort_by(|a, b| {
+            b.detection_score
+                .total_cmp(&a.detection_score)
+                .then(a.translation[0].total_cmp(&b.translation[0]))
+                .then(a.translation[1].total_cmp(&b.translation[1]))
+        });
+        boxes
+            .iter_mut()
+            .for_each(|b| b.detection_score = b.detection_score.clamp(0.0, 1.0));
+    }
     if let Some(e) = &bag_error {
         tracing::warn!(
             "bag {} is damaged: {e}; labeled the {frames} frames before the damage",
