@@ -165,8 +165,8 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
     );
     print!("{}", table(&rows));
     println!(
-        "\nmAP/NDS/recall/precision in %, errors as nuscenes-devkit defines them (velocity and attributes are\n\
-         not estimated by discovery: AVE and AAE count fully). Rendered frame: {}\nTable as JSON: {}",
+        "\nmAP/NDS/recall/precision in %, errors as nuscenes-devkit defines them (discovery rows estimate no\n\
+         velocity and no attribute is estimated: AVE and AAE count fully there). Rendered frame: {}\nTable as JSON: {}",
         bev.display(),
         results_path.display()
     );

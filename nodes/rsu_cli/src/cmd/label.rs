@@ -6,11 +6,14 @@
 //! bag ─► /tf_static (pre-pass) ─► site_from_sensor per topic (or --site overrides)
 //!     ─► PointCloud2 per sensor topic: CDR ─► decode (malformed: counted, skipped) ─► site frame
 //!     ─► ApproxSync by header stamp (gap --max-sync-gap-ms) ─► ground warm-up pass (first N frames)
-//!     ─► main pass: Discoverer per frame ─► labels.json, optional bird's-eye PNGs
+//!     ─► main pass: Discoverer per frame ─► [tracker ─► online refinement] ─► labels.json,
+//!        optional bird's-eye PNGs
+//!     ─► `refined`: offline refinement of every tracklet at the end ─► labels.json
 //! ```
 //!
-//! Streams: memory does not grow with the bag (the sync queue is bounded in message time; only the
-//! labels are kept). A damaged bag labels every frame before the damage, then reports the error.
+//! Streams: for the discovery, tracked and online methods memory does not grow with the bag (the
+//! sync queue is bounded in message time; only the labels are kept). `refined` keeps every frame's
+//! discovered objects (boxes and points) until the offline refinement at the end. A damaged bag labels every frame before the damage, then reports the error.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
