@@ -9,6 +9,7 @@ use std::path::PathBuf;
 
 use anyhow::Context as _;
 use rsu_perception::eval::EvalResult;
+use rsu_perception::eval::mot::MotResult;
 use serde_json::json;
 
 use super::label::{self, Method};
@@ -41,15 +42,17 @@ pub struct Row {
     pub method: &'static str,
     /// Its evaluation.
     pub result: EvalResult,
-    /// Median per-frame discovery time, milliseconds.
+    /// Median per-frame time (discovery, tracking, online refinement), milliseconds.
     pub median_ms: f64,
+    /// CLEAR MOT of the tracking methods' labels (they carry track ids).
+    pub mot: Option<MotResult>,
 }
 
 /// The table `rsu demo` prints.
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<19} {:>6} {:>6} {:>7} {:>6} {:>8} {:>6} {:>9} {:>9} {:>10} {:>8}\n",
+        "{:<19} {:>6} {:>6} {:>7} {:>6} {:>8} {:>6} {:>9} {:>9} {:>10} {:>8} {:>6} {:>4}\n",
         "method",
         "mAP",
         "NDS",
@@ -60,12 +63,14 @@ pub fn table(rows: &[Row]) -> String {
         "ATEmov[m]",
         "rec@BEV.3",
         "prec@BEV.3",
-        "ms/frame"
+        "ms/frame",
+        "MOTA",
+        "IDS"
     ));
     for r in rows {
         let e = &r.result;
         s.push_str(&format!(
-            "{:<19} {:>6.2} {:>6.2} {:>7.3} {:>6.3} {:>8.3} {:>6.3} {:>9.3} {:>9.2} {:>10.2} {:>8.1}\n",
+            "{:<19} {:>6.2} {:>6.2} {:>7.3} {:>6.3} {:>8.3} {:>6.3} {:>9.3} {:>9.2} {:>10.2} {:>8.1} {:>6} {:>4}\n",
             r.method,
             100.0 * e.map,
             100.0 * e.nds,
@@ -76,7 +81,14 @@ pub fn table(rows: &[Row]) -> String {
             e.moving.ate_m,
             100.0 * e.recall_bev_iou03,
             100.0 * e.precision_bev_iou03,
-            r.median_ms
+            r.median_ms,
+            r.mot
+                .as_ref()
+                .and_then(|m| m.mota)
+                .map_or_else(|| "-".to_string(), |v| format!("{:.3}", v)),
+            r.mot
+                .as_ref()
+                .map_or_else(|| "-".to_string(), |m| m.id_switches.to_string()),
         ));
     }
     s
@@ -126,10 +138,19 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
         .with_context(|| format!("demo: labeling with {}", method.name()))?;
         let result = eval::evaluate_files(&gt, &summary.labels_path, args.range_m)
             .with_context(|| format!("demo: evaluating {}", method.name()))?;
+        let mot = if matches!(method, Method::Refined | Method::Online | Method::Tracked) {
+            Some(
+                eval::evaluate_mot_files(&gt, &summary.labels_path, args.range_m)
+                    .with_context(|| format!("demo: tracking metrics of {}", method.name()))?,
+            )
+        } else {
+            None
+        };
         rows.push(Row {
             method: method.name(),
             result,
             median_ms: summary.discovery_ms[0],
+            mot,
         });
     }
     // The rendered middle frame of the default method becomes bev.png.
@@ -147,7 +168,7 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
     }
     let results: Vec<serde_json::Value> = rows
         .iter()
-        .map(|r| json!({"method": r.method, "median_ms_per_frame": r.median_ms, "metrics": r.result}))
+        .map(|r| json!({"method": r.method, "median_ms_per_frame": r.median_ms, "metrics": r.result, "mot": r.mot}))
         .collect();
     let results_path = args.out.join("results.json");
     std::fs::write(&results_path, serde_json::to_string_pretty(&json!({

@@ -1,9 +1,11 @@
-//! `rsu eval --gt GT.json --pred PRED.json [--range-m 50] [--json]`: nuScenes detection metrics
-//! of the merged vehicle class (as nuscenes-devkit computes them) plus recall at BEV / 3D IoU 0.3.
+//! `rsu eval --gt GT.json --pred PRED.json [--range-m 50] [--json] [--mot]`: nuScenes detection
+//! metrics of the merged vehicle class (as nuscenes-devkit computes them) plus recall at BEV / 3D
+//! IoU 0.3; with `--mot`, CLEAR MOT tracking metrics too (the predictions need track ids).
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use rsu_perception::eval::mot::{self, MotConfig, MotResult};
 use rsu_perception::eval::{self, EvalConfig, EvalResult};
 use rsu_perception::labels::DetectionFile;
 
@@ -22,6 +24,29 @@ pub struct Args {
     /// Print one JSON object (mAP, NDS, NDS_no_attr, ATE, ASE, AOE, AVE, AP, recall_*, n_gt, n_pred).
     #[arg(long)]
     pub json: bool,
+    /// Also compute CLEAR MOT tracking metrics (MOTA, MOTP, ID switches, fragmentations; 2 m
+    /// centre matching); every prediction must carry a `track_id`. In --json, under key `mot`.
+    #[arg(long)]
+    pub mot: bool,
+}
+
+/// Reads both files and computes CLEAR MOT; errors name the offending file.
+pub fn evaluate_mot_files(gt: &Path, pred: &Path, range_m: f64) -> anyhow::Result<MotResult> {
+    let gt_file = DetectionFile::read(gt)
+        .with_context(|| format!("reading ground truth {}", gt.display()))?;
+    let pred_file = DetectionFile::read(pred)
+        .with_context(|| format!("reading predictions {}", pred.display()))?;
+    let cfg = MotConfig {
+        range_m,
+        ..MotConfig::default()
+    };
+    mot::evaluate_mot(&gt_file, &pred_file, &cfg).with_context(|| {
+        format!(
+            "tracking metrics of {} against ground truth {}",
+            pred.display(),
+            gt.display()
+        )
+    })
 }
 
 /// Reads both files and evaluates them; errors name the offending file.
@@ -61,7 +86,20 @@ pub fn render(result: &EvalResult, json: bool) -> anyhow::Result<String> {
 /// Runs `rsu eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let result = evaluate_files(&args.gt, &args.pred, args.range_m)?;
-    print!("{}", render(&result, args.json)?);
+    let tracking = if args.mot {
+        Some(evaluate_mot_files(&args.gt, &args.pred, args.range_m)?)
+    } else {
+        None
+    };
+    match (&tracking, args.json) {
+        (Some(m), true) => {
+            let mut v = serde_json::to_value(&result).context("serialising the result")?;
+            v["mot"] = serde_json::to_value(m).context("serialising the tracking result")?;
+            println!("{}", serde_json::to_string_pretty(&v)?);
+        }
+        (Some(m), false) => print!("{}{}", render(&result, false)?, mot::table(m)),
+        (None, json) => print!("{}", render(&result, json)?),
+    }
     Ok(())
 }
 
@@ -141,5 +179,36 @@ mod tests {
         let missing = dir.path().join("missing_gt.json");
         let err = format!("{:#}", evaluate_files(&missing, &gt, 50.0).unwrap_err());
         assert!(err.contains("missing_gt.json"), "{err}");
+    }
+
+    #[test]
+    fn mot_of_gt_against_itself_is_perfect_and_missing_track_ids_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let gt = dir.path().join("gt.json");
+        gt_file().write(&gt).unwrap();
+        // GT boxes score -1; as predictions they need a score above `min_score` (0).
+        let mut scored = gt_file();
+        for boxes in scored.results.values_mut() {
+            boxes.iter_mut().for_each(|b| b.detection_score = 1.0);
+        }
+        let tracked = dir.path().join("tracked.json");
+        scored.write(&tracked).unwrap();
+        let m = evaluate_mot_files(&gt, &tracked, 50.0).unwrap();
+        assert_eq!(m.mota, Some(1.0));
+        assert_eq!((m.id_switches, m.fragmentations, m.num_gt), (0, 0, 3));
+        let mut pred = scored;
+        for boxes in pred.results.values_mut() {
+            boxes.iter_mut().for_each(|b| b.track_id = None);
+        }
+        let untracked = dir.path().join("untracked.json");
+        pred.write(&untracked).unwrap();
+        let err = format!(
+            "{:#}",
+            evaluate_mot_files(&gt, &untracked, 50.0).unwrap_err()
+        );
+        assert!(
+            err.contains("untracked.json") && err.contains("track_id"),
+            "{err}"
+        );
     }
 }
