@@ -106,6 +106,7 @@ fn synthetic_frames() -> Vec<Vec<DiscoveredObject>> {
                         num_sensors: 1,
                         num_frames: 1,
                         sources: Vec::new(),
+                        point_time_s: Vec::new(),
                         points,
                     }
                 })

@@ -178,17 +178,16 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
 
     // What offline refinement achieves against discovery alone (the targets are NDS
-    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower; only some are met, see below).
+    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). With deskewed instances and the
+    // 0.1 m face band: NDS +29.8 %, ATE -29 %, ASE +45 %, AOE -97 %, mAP +0.3 %.
     assert!(
-        offline.nds > disc.nds * 1.20,
+        offline.nds > disc.nds * 1.25,
         "NDS {} vs {}",
         offline.nds,
         disc.nds
     );
-    // AOE -86 % (0.19 rad); it reached 0.03 with the growing ICP target rebuilt after every
-    // instance, at 3x the offline time: one track's heading is fragile.
     assert!(
-        offline.aoe_rad < disc.aoe_rad * 0.20,
+        offline.aoe_rad < disc.aoe_rad * 0.10,
         "AOE {}",
         offline.aoe_rad
     );
@@ -198,14 +197,15 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
         offline.ave_mps
     );
     assert!(
-        offline.map > disc.map - 0.05,
+        offline.map > disc.map - 0.01,
         "mAP {} vs {}",
         offline.map,
         disc.map
     );
-    // Not met (recorded so a change shows): ATE and ASE are worse than discovery's.
+    // ATE falls (not by the 40 % asked); ASE rises above discovery's 0.059 (recorded so a
+    // change shows).
     assert!(
-        offline.ate_m < 0.30 && offline.ase < 0.16,
+        offline.ate_m < disc.ate_m * 0.8 && offline.ase < 0.10,
         "ATE {} ASE {}",
         offline.ate_m,
         offline.ase

@@ -174,6 +174,7 @@ fn single_frame_discovery_against_the_human_labels() {
             sensor: 0,
             xyz_site: pcd.cloud.xyz.clone(),
             origin_site: Some([0.0, 0.0, 0.0]),
+            time_s: Vec::new(),
         }],
     };
     let (objects, _) = d.process(&frame);

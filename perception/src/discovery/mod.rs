@@ -39,6 +39,9 @@ pub struct SensorCloud {
     /// The sensor's position in the site frame (the ray origin of its points), metres; `None` when
     /// unknown, which disables the solidity check for its points.
     pub origin_site: Option<[f32; 3]>,
+    /// Capture time of every point relative to the frame's stamp, seconds (the sensor's stamp
+    /// offset plus the point's offset within the sweep); empty when unknown (taken as 0).
+    pub time_s: Vec<f32>,
 }
 
 /// One synchronized frame: the clouds of the sensors present (a sensor may be missing).
@@ -131,6 +134,9 @@ pub struct DiscoveredObject {
     pub sources: Vec<PointSource>,
     /// The object's points in the site frame.
     pub points: Vec<[f32; 3]>,
+    /// Capture time of each point relative to the current frame's stamp, seconds (0 where unknown;
+    /// earlier window frames are negative unless scene flow moved them onto the current frame).
+    pub point_time_s: Vec<f32>,
 }
 
 /// Per-frame counters, for logs and summaries.
@@ -197,6 +203,8 @@ struct WindowFrame {
     stamp_ns: i64,
     /// Non-ground points, site frame; with scene flow, moved onto the newest frame's time.
     xyz: Vec<[f32; 3]>,
+    /// Capture time of each point relative to this frame's stamp, seconds.
+    time_s: Vec<f32>,
     sensor: Vec<u8>,
     /// `(sensor, origin)` of the frame's sensors.
     origins: Vec<(u8, Option<[f32; 3]>)>,
@@ -263,30 +271,32 @@ impl Discoverer {
 
     /// Integrates a frame into the ground model only (a warm-up pass; no discovery).
     pub fn learn_ground(&mut self, frame: &SyncFrame) {
-        let (xyz, _) = self.roi_points(frame);
+        let (xyz, _, _) = self.roi_points(frame);
         self.ground.update(&xyz);
     }
 
-    fn roi_points(&self, frame: &SyncFrame) -> (Vec<[f32; 3]>, Vec<u8>) {
+    fn roi_points(&self, frame: &SyncFrame) -> (Vec<[f32; 3]>, Vec<u8>, Vec<f32>) {
         let r2 = self.params.roi_range_m * self.params.roi_range_m;
         let mut xyz = Vec::new();
         let mut sensor = Vec::new();
+        let mut time_s = Vec::new();
         for c in &frame.clouds {
-            for p in &c.xyz_site {
+            for (i, p) in c.xyz_site.iter().enumerate() {
                 if p.iter().all(|v| v.is_finite()) && p[0] * p[0] + p[1] * p[1] <= r2 {
                     xyz.push(*p);
                     sensor.push(c.sensor);
+                    time_s.push(c.time_s.get(i).copied().unwrap_or(0.0));
                 }
             }
         }
-        (xyz, sensor)
+        (xyz, sensor, time_s)
     }
 
     /// Processes one frame: updates the ground model and the window, returns the objects of the
     /// aggregated window (sorted by descending score, ties by position) and the frame's counters.
     pub fn process(&mut self, frame: &SyncFrame) -> (Vec<DiscoveredObject>, FrameStats) {
         let mut stats = FrameStats::default();
-        let (xyz, sensor) = self.roi_points(frame);
+        let (xyz, sensor, time_s) = self.roi_points(frame);
         stats.roi_points = xyz.len() as u32;
         self.ground.update(&xyz);
         // The learned model, or (before it has seen enough frames) a model of this frame alone.
@@ -304,6 +314,7 @@ impl Discoverer {
         let mut kept = WindowFrame {
             stamp_ns: frame.stamp_ns,
             xyz: Vec::new(),
+            time_s: Vec::new(),
             sensor: Vec::new(),
             origins: frame
                 .clouds
@@ -312,7 +323,7 @@ impl Discoverer {
                 .collect(),
             not_solid: Vec::new(),
         };
-        for (p, s) in xyz.iter().zip(&sensor) {
+        for ((p, s), t) in xyz.iter().zip(&sensor).zip(&time_s) {
             let Some(g) = ground.height_at(p[0], p[1]) else {
                 continue;
             };
@@ -322,6 +333,7 @@ impl Discoverer {
             } else if dz <= cap {
                 kept.xyz.push(*p);
                 kept.sensor.push(*s);
+                kept.time_s.push(*t);
             }
         }
         let sol = &self.params.solidity;
@@ -352,8 +364,17 @@ impl Discoverer {
         let mut agg: Vec<[f32; 3]> = Vec::new();
         let mut tag: Vec<(u8, u8)> = Vec::new();
         let mut not_solid: Vec<bool> = Vec::new();
+        let mut agg_time_s: Vec<f32> = Vec::new();
+        let flow_aligned = self.params.flow.is_some();
         for (age, wf) in self.window.iter().enumerate() {
             agg.extend_from_slice(&wf.xyz);
+            // Relative to the current frame; frames moved by scene flow are on its time already.
+            let shift_s = if flow_aligned {
+                0.0
+            } else {
+                ((wf.stamp_ns - frame.stamp_ns) as f64 * 1e-9) as f32
+            };
+            agg_time_s.extend(wf.time_s.iter().map(|t| t + shift_s));
             tag.extend(wf.sensor.iter().map(|&s| (age as u8, s)));
             if wf.not_solid.len() == wf.xyz.len() {
                 not_solid.extend_from_slice(&wf.not_solid);
@@ -469,8 +490,10 @@ impl Discoverer {
                         _ => sources.push((s.0, s.1, 1)),
                     }
                 }
+                let mut times = Vec::with_capacity(idx.len());
                 for &i in &idx {
                     pts.push(agg[i as usize]);
+                    times.push(agg_time_s.get(i as usize).copied().unwrap_or(0.0));
                 }
                 let mut sensors: Vec<u8> = sources.iter().map(|s| s.1).collect();
                 sensors.sort_unstable();
@@ -494,6 +517,7 @@ impl Discoverer {
                     num_frames: frames.len() as u32,
                     sources,
                     points: pts,
+                    point_time_s: times,
                 }
             })
             .collect();

@@ -63,6 +63,7 @@ fn frame(stamp_ns: i64, pts: Vec<[f32; 3]>) -> SyncFrame {
             sensor: 0,
             xyz_site: pts,
             origin_site: None,
+            time_s: Vec::new(),
         }],
     }
 }

@@ -101,7 +101,9 @@ pub struct RefineParams {
     /// (`q` and `1 - q`; 0: min and max), in [0, 0.2).
     pub extent_quantile: f64,
     /// Each face of the aggregate's box is the median of the projections within this band inside
-    /// its extreme quantile (0: the quantile itself), metres.
+    /// its extreme quantile (0: the quantile itself), metres. Default 0.1 (measured on the 10 s
+    /// crossing with `rsu label --method refined`: 0 / 0.1 / 0.2 m gave NDS 78.7 / 80.2 / 79.5 and
+    /// ASE 0.085 / 0.075 / 0.110).
     pub edge_band_m: f64,
     /// Offline velocity source.
     pub velocity: VelocitySource,
@@ -144,7 +146,7 @@ impl Default for RefineParams {
             online_refit_every: 3,
             height_quantile: 1.0,
             extent_quantile: 0.01,
-            edge_band_m: 0.2,
+            edge_band_m: 0.1,
             velocity: VelocitySource::Centred { half_window: 3 },
             heading_min_speed_mps: 1.5,
             stationary_speed_mps: 0.5,

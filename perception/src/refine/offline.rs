@@ -39,17 +39,39 @@ pub(super) struct Instance {
 
 impl Instance {
     /// The instance of `object`, its yaw taken modulo pi closest to `track_yaw_rad`.
-    pub fn new(object: &DiscoveredObject, track_yaw_rad: f64, params: &RefineParams) -> Self {
+    ///
+    /// Deskew: each point was captured `point_time_s` after the frame's stamp (the sweep runs for
+    /// 100 ms and several sensors' sweeps are offset); with the track's velocity `velocity_mps`
+    /// every point is moved back to where that surface was at the stamp, and the box centre by the
+    /// points' mean shift, so the instance, its aggregate and its pose all refer to the stamp.
+    pub fn new(
+        object: &DiscoveredObject,
+        track_yaw_rad: f64,
+        velocity_mps: [f64; 2],
+        params: &RefineParams,
+    ) -> Self {
         let f = &object.fitted;
         let yaw = align_yaw(f.yaw, track_yaw_rad);
-        let site_from_object = Pose2::new(f.centre[0], f.centre[1], yaw);
+        let time_of = |i: usize| f64::from(object.point_time_s.get(i).copied().unwrap_or(0.0));
+        let n = object.points.len().max(1) as f64;
+        let mean_t_s = (0..object.points.len()).map(time_of).sum::<f64>() / n;
+        let site_from_object = Pose2::new(
+            f.centre[0] - velocity_mps[0] * mean_t_s,
+            f.centre[1] - velocity_mps[1] * mean_t_s,
+            yaw,
+        );
         let ground_z_m = f.centre[2] - 0.5 * f.height_m;
         let object_from_site = site_from_object.inverse();
         let raw: Vec<[f32; 3]> = object
             .points
             .iter()
-            .map(|p| {
-                let q = object_from_site.apply([f64::from(p[0]), f64::from(p[1])]);
+            .enumerate()
+            .map(|(i, p)| {
+                let t = time_of(i);
+                let q = object_from_site.apply([
+                    f64::from(p[0]) - velocity_mps[0] * t,
+                    f64::from(p[1]) - velocity_mps[1] * t,
+                ]);
                 [
                     q[0] as f32,
                     q[1] as f32,
@@ -270,7 +292,15 @@ fn refine_tracklet(
                 stamp_ns: e.stamp_ns,
                 index,
             })?;
-        instances.push((k, Instance::new(object, e.bbox.yaw_rad, params)));
+        instances.push((
+            k,
+            Instance::new(
+                object,
+                e.bbox.yaw_rad,
+                [e.velocity_mps[0], e.velocity_mps[1]],
+                params,
+            ),
+        ));
     }
     let Some(reference) = instances
         .iter()

@@ -132,7 +132,7 @@ impl OnlineRefiner {
                 }
                 continue;
             };
-            let inst = Instance::new(object, o.bbox.yaw_rad, &p);
+            let inst = Instance::new(object, o.bbox.yaw_rad, velocity_mps, &p);
             let track = match self.tracks.entry(o.id) {
                 std::collections::btree_map::Entry::Vacant(v) => {
                     let Some((agg_from_box, size)) = fit_aggregate(

@@ -58,6 +58,7 @@ fn car(rng: &mut ChaCha8Rng, x: f64, y: f64, yaw: f64, box_offset_m: f64) -> Dis
         num_sensors: 1,
         num_frames: 1,
         sources: Vec::new(),
+        point_time_s: Vec::new(),
         points,
     }
 }
@@ -115,7 +116,7 @@ fn moving_car_frames(n: usize, velocity_mps: [f64; 2], yaw: f64) -> Vec<FrameObj
 fn stationary_stretch_gives_one_pose() {
     let frames = moving_car_frames(12, [0.0, 0.0], 0.3);
     let t = tracklet(&frames, [0.0, 0.0]);
-    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
     let boxes = &tracks[0].boxes;
     assert_eq!(boxes.len(), 12);
     for b in boxes {
@@ -128,13 +129,25 @@ fn stationary_stretch_gives_one_pose() {
     assert!((boxes[0].centre_m[1] - 5.0).abs() < 0.05, "{:?}", boxes[0]);
 }
 
+/// Refinement parameters for the synthetic cars of these tests. Their points carry noise beyond
+/// the car's ends, which the wider 0.2 m face band absorbs; the default 0.1 m band is what the
+/// simulated crossing favours (`rsu label --method refined`, 10 s: NDS 80.2 vs 79.5, ASE 0.075 vs
+/// 0.110), and
+/// it measures the synthetic car 4.73 m long instead of 4.5 m.
+fn synthetic_params() -> RefineParams {
+    RefineParams {
+        edge_band_m: 0.2,
+        ..RefineParams::default()
+    }
+}
+
 #[test]
 fn heading_follows_motion_and_velocity_comes_from_refined_centres() {
     // Driving towards -x: the boxes say yaw 0 (modulo pi); the motion says pi.
     let v = [-6.0, 0.0];
     let frames = moving_car_frames(15, v, std::f64::consts::PI);
     let t = tracklet(&frames, [0.0, 0.0]);
-    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
     for b in &tracks[0].boxes {
         assert!(
             (wrap_pi(b.yaw_rad - std::f64::consts::PI)).abs() < 0.05,
@@ -149,7 +162,7 @@ fn heading_follows_motion_and_velocity_comes_from_refined_centres() {
 fn aggregate_dimension_and_poses_recover_the_car_despite_biased_boxes() {
     let frames = moving_car_frames(10, [3.0, 2.0], (2.0_f64).atan2(3.0));
     let t = tracklet(&frames, [3.0, 2.0]);
-    let tracks = refine_offline(&[t], &frames, &RefineParams::default()).unwrap();
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
     let r = &tracks[0];
     assert!((r.size_lwh_m[0] - 4.5).abs() < 0.1, "{:?}", r.size_lwh_m);
     assert!((r.size_lwh_m[1] - 1.8).abs() < 0.08, "{:?}", r.size_lwh_m);

@@ -221,6 +221,12 @@ pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> crate::disco
                 sensor: i as u8,
                 xyz_site,
                 origin_site: Some([o.x as f32, o.y as f32, o.z as f32]),
+                time_s: s
+                    .cloud
+                    .time_offset_ns
+                    .iter()
+                    .map(|&t| ((s.stamp_ns - frame.stamp_ns + i64::from(t)) as f64 * 1e-9) as f32)
+                    .collect(),
             }
         })
         .collect();

@@ -244,11 +244,7 @@ struct FrameSource {
 impl FrameSource {
     /// Decodes one sensor message into site-frame points; `Ok(None)` for a malformed message
     /// (counted), `Err` for what must stop the run (a sensor that cannot be placed).
-    fn decode(
-        &mut self,
-        idx: usize,
-        msg: &BagMessage,
-    ) -> anyhow::Result<Option<(i64, Vec<[f32; 3]>)>> {
+    fn decode(&mut self, idx: usize, msg: &BagMessage) -> anyhow::Result<Option<(i64, SiteCloud)>> {
         let cloud_msg: PointCloud2 = match from_cdr(&msg.data) {
             Ok(m) => m,
             Err(e) => {
@@ -284,23 +280,44 @@ impl FrameSource {
         };
         let mut xyz = cloud.xyz;
         transform_points(&site_from_sensor, &mut xyz);
-        Ok(Some((stamp_ns, xyz)))
+        Ok(Some((
+            stamp_ns,
+            SiteCloud {
+                xyz,
+                time_offset_ns: cloud.time_offset_ns,
+            },
+        )))
     }
 }
 
-fn to_frame(g: Group<Vec<[f32; 3]>>, sensors: &[Sensor]) -> SyncFrame {
+/// One sensor's decoded cloud in the site frame, with the per-point offsets within its sweep
+/// (empty when the cloud has no time field).
+struct SiteCloud {
+    xyz: Vec<[f32; 3]>,
+    time_offset_ns: Vec<u32>,
+}
+
+fn to_frame(g: Group<SiteCloud>, sensors: &[Sensor]) -> SyncFrame {
     SyncFrame {
         stamp_ns: g.stamp_ns,
         clouds: g
             .members
             .into_iter()
-            .map(|(i, _, xyz)| SensorCloud {
-                sensor: i as u8,
-                xyz_site: xyz,
-                origin_site: sensors[i].site_from_sensor.map(|t| {
-                    let o = t.translation.vector;
-                    [o.x as f32, o.y as f32, o.z as f32]
-                }),
+            .map(|(i, stamp_ns, c)| {
+                let lag_ns = stamp_ns - g.stamp_ns;
+                SensorCloud {
+                    sensor: i as u8,
+                    time_s: c
+                        .time_offset_ns
+                        .iter()
+                        .map(|&t| ((lag_ns + i64::from(t)) as f64 * 1e-9) as f32)
+                        .collect(),
+                    xyz_site: c.xyz,
+                    origin_site: sensors[i].site_from_sensor.map(|t| {
+                        let o = t.translation.vector;
+                        [o.x as f32, o.y as f32, o.z as f32]
+                    }),
+                }
             })
             .collect(),
     }
@@ -317,7 +334,7 @@ fn for_each_frame(
     mut each: impl FnMut(SyncFrame) -> anyhow::Result<()>,
 ) -> anyhow::Result<Option<String>> {
     let topics: Vec<String> = src.sensors.iter().map(|s| s.topic.clone()).collect();
-    let mut sync: ApproxSync<Vec<[f32; 3]>> =
+    let mut sync: ApproxSync<SiteCloud> =
         ApproxSync::new(topics.clone(), max_gap_ns, 2 * max_gap_ns.max(50_000_000));
     let filter = ReadFilter {
         topics: Some(topics.iter().cloned().collect()),
@@ -664,7 +681,7 @@ pub(crate) fn open_bag(
                 Decoder::new(DecodeOptions {
                     intensity: false,
                     ring: false,
-                    time: false,
+                    time: true,
                 })
             })
             .collect(),
