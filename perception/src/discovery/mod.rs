@@ -206,8 +206,6 @@ struct WindowFrame {
     /// Capture time of each point relative to this frame's stamp, seconds.
     time_s: Vec<f32>,
     sensor: Vec<u8>,
-    /// `(sensor, origin)` of the frame's sensors.
-    origins: Vec<(u8, Option<[f32; 3]>)>,
     /// Per point: seen through (solidity check; empty when the check is off).
     not_solid: Vec<bool>,
 }
@@ -316,11 +314,6 @@ impl Discoverer {
             xyz: Vec::new(),
             time_s: Vec::new(),
             sensor: Vec::new(),
-            origins: frame
-                .clouds
-                .iter()
-                .map(|c| (c.sensor, c.origin_site))
-                .collect(),
             not_solid: Vec::new(),
         };
         for ((p, s), t) in xyz.iter().zip(&sensor).zip(&time_s) {
@@ -343,10 +336,11 @@ impl Discoverer {
                 .sensor
                 .iter()
                 .map(|&s| {
-                    kept.origins
+                    frame
+                        .clouds
                         .iter()
-                        .find(|(t, _)| *t == s)
-                        .and_then(|(_, o)| *o)
+                        .find(|c| c.sensor == s)
+                        .and_then(|c| c.origin_site)
                 })
                 .collect();
             kept.not_solid = low.mark(&kept.xyz, &origins, sol);

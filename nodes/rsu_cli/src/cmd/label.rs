@@ -32,6 +32,7 @@ use rsu_perception::discovery::{
 };
 use rsu_perception::flow::FlowParams;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
+use rsu_perception::refine::geom::quantile;
 use rsu_perception::refine::{FrameObjects, OnlineRefiner, RefineParams, refine_offline};
 use rsu_perception::refine::{discovery_box, track_box};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
@@ -557,13 +558,6 @@ pub fn render_frame(
         .with_context(|| format!("writing {}", path.display()))
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
 /// A bag opened for reading frames: the reader, the sorted sensor topics and their frame source.
 pub(crate) struct OpenedBag {
     /// The reader.
@@ -890,9 +884,6 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
                 .then(a.translation[0].total_cmp(&b.translation[0]))
                 .then(a.translation[1].total_cmp(&b.translation[1]))
         });
-        boxes
-            .iter_mut()
-            .for_each(|b| b.detection_score = b.detection_score.clamp(0.0, 1.0));
     }
     if let Some(e) = &bag_error {
         tracing::warn!(
@@ -934,8 +925,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         frames,
         boxes,
         discovery_ms: [
-            percentile(&sorted, 0.5),
-            percentile(&sorted, 0.95),
+            quantile(&mut sorted, 0.5).unwrap_or(0.0),
+            quantile(&mut sorted, 0.95).unwrap_or(0.0),
             sorted.last().copied().unwrap_or(0.0),
         ],
         wall_s: start.elapsed().as_secs_f64(),
