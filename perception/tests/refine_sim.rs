@@ -178,10 +178,12 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
 
     // What offline refinement achieves against discovery alone (the targets are NDS
-    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). With deskewed instances and the
-    // 0.1 m face band: NDS +29.8 %, ATE -29 %, ASE +45 %, AOE -97 %, mAP +0.3 %.
+    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). With deskewed instances, faces from
+    // the instances' own extremes and the 0.99 height quantile: NDS +30.3 %, ATE -42.6 %,
+    // ASE -12.7 %, AOE -96.6 %, mAP +0.0 %. The asserts sit a little inside those figures, so a
+    // regression shows while run-to-run float noise does not.
     assert!(
-        offline.nds > disc.nds * 1.25,
+        offline.nds > disc.nds * 1.28,
         "NDS {} vs {}",
         offline.nds,
         disc.nds
@@ -197,18 +199,23 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
         offline.ave_mps
     );
     assert!(
-        offline.map > disc.map - 0.01,
+        offline.map > disc.map - 0.005,
         "mAP {} vs {}",
         offline.map,
         disc.map
     );
-    // ATE falls (not by the 40 % asked); ASE rises above discovery's 0.059 (recorded so a
-    // change shows).
     assert!(
-        offline.ate_m < disc.ate_m * 0.8 && offline.ase < 0.10,
-        "ATE {} ASE {}",
+        offline.ate_m < disc.ate_m * 0.62,
+        "ATE {} vs {}",
         offline.ate_m,
-        offline.ase
+        disc.ate_m
+    );
+    // ASE falls, by far less than the 60 % asked.
+    assert!(
+        offline.ase < disc.ase,
+        "ASE {} vs {}",
+        offline.ase,
+        disc.ase
     );
     // The short-tracklet filter costs far less recall than the paper's 24 %.
     assert!(filter_cost < 0.02, "filter cost {filter_cost}");

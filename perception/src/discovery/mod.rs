@@ -26,7 +26,7 @@ pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
 use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
-use crate::flow::{FlowParams, carry_forward, icp_flow};
+use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
 
 /// The points of one sensor in one synchronized frame, already in the site frame.
@@ -85,8 +85,9 @@ pub struct DiscoveryParams {
     pub max_object_height_m: f32,
     /// The solidity check (rays must not pass under an object's own surface).
     pub solidity: SolidityParams,
-    /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); `None`
-    /// aggregates them as they are.
+    /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); each point
+    /// also takes its velocity from the flow and is deskewed to its frame's stamp (`p - v t` in
+    /// BEV, `t` its capture time). `None` aggregates the frames as they are.
     pub flow: Option<FlowParams>,
     /// Cutting tractor-trailers into their rigid parts.
     pub articulation: ArticulationParams,
@@ -166,10 +167,12 @@ const CARRY_MAX_DIST_M: f32 = 0.5;
 /// Moves every frame of `window` (newest first, each aligned onto the newest frame's time) onto
 /// the time of `current` by the scene flow from the newest window frame to `current`: the newest
 /// frame by its own flow, the older ones by the motion of their nearest point in it. Frames that
-/// are about to leave the window are not moved. Returns false when the flow failed (nothing moved).
+/// are about to leave the window are not moved. Every moved frame and `current` get each point's
+/// velocity (its flow over the stamp gap), which deskews the aggregate. Returns false when the
+/// flow failed (nothing moved, no velocities).
 fn align_window(
     window: &mut VecDeque<WindowFrame>,
-    current: &WindowFrame,
+    current: &mut WindowFrame,
     params: &FlowParams,
     window_frames: usize,
 ) -> bool {
@@ -180,19 +183,29 @@ fn align_window(
     let Ok(res) = icp_flow(&prev.xyz, &current.xyz, dt_s, params) else {
         return false;
     };
+    if dt_s > 0.0 {
+        current.velocity_mps = target_velocities(&res, &current.xyz, dt_s);
+    }
+    let inv_dt = if dt_s > 0.0 { (1.0 / dt_s) as f32 } else { 0.0 };
+    let per_second = |d: &[f32; 3]| [d[0] * inv_dt, d[1] * inv_dt, d[2] * inv_dt];
     let source = prev.xyz.clone();
     // Frames at index >= window_frames - 1 drop out once `current` is pushed.
     let keep = window_frames.saturating_sub(1).min(window.len());
     for (k, wf) in window.iter_mut().take(keep).enumerate() {
-        if k == 0 {
+        let moved = if k == 0 {
             for (p, f) in wf.xyz.iter_mut().zip(&res.flow_m) {
                 for a in 0..3 {
                     p[a] += f[a];
                 }
             }
+            res.flow_m.iter().map(per_second).collect()
         } else {
-            carry_forward(&res, &source, &mut wf.xyz, CARRY_MAX_DIST_M);
-        }
+            carry_forward(&res, &source, &mut wf.xyz, CARRY_MAX_DIST_M)
+                .iter()
+                .map(per_second)
+                .collect()
+        };
+        wf.velocity_mps = moved;
     }
     true
 }
@@ -205,6 +218,8 @@ struct WindowFrame {
     xyz: Vec<[f32; 3]>,
     /// Capture time of each point relative to this frame's stamp, seconds.
     time_s: Vec<f32>,
+    /// With scene flow: each point's velocity from the latest flow, m/s (empty: unknown).
+    velocity_mps: Vec<[f32; 3]>,
     sensor: Vec<u8>,
     /// Per point: seen through (solidity check; empty when the check is off).
     not_solid: Vec<bool>,
@@ -313,6 +328,7 @@ impl Discoverer {
             stamp_ns: frame.stamp_ns,
             xyz: Vec::new(),
             time_s: Vec::new(),
+            velocity_mps: Vec::new(),
             sensor: Vec::new(),
             not_solid: Vec::new(),
         };
@@ -349,26 +365,36 @@ impl Discoverer {
         if let Some(fp) = &self.params.flow
             && window_frames > 1
         {
-            stats.flow_failed = !align_window(&mut self.window, &kept, fp, window_frames);
+            stats.flow_failed = !align_window(&mut self.window, &mut kept, fp, window_frames);
         }
         self.window.push_front(kept);
         self.window.truncate(window_frames);
 
-        // Aggregate the window as it is (no motion compensation).
+        // Aggregate the window: as it is, or (scene flow) with every frame on the current frame's
+        // time and each point with a velocity deskewed to its frame's stamp (`p - v t`, in BEV).
         let mut agg: Vec<[f32; 3]> = Vec::new();
         let mut tag: Vec<(u8, u8)> = Vec::new();
         let mut not_solid: Vec<bool> = Vec::new();
         let mut agg_time_s: Vec<f32> = Vec::new();
         let flow_aligned = self.params.flow.is_some();
         for (age, wf) in self.window.iter().enumerate() {
-            agg.extend_from_slice(&wf.xyz);
-            // Relative to the current frame; frames moved by scene flow are on its time already.
-            let shift_s = if flow_aligned {
-                0.0
+            if flow_aligned && wf.velocity_mps.len() == wf.xyz.len() {
+                // In BEV: vehicles move on the ground, and the flow's vertical part is mostly the
+                // roll/pitch noise of its ICP.
+                for ((p, v), t) in wf.xyz.iter().zip(&wf.velocity_mps).zip(&wf.time_s) {
+                    agg.push([p[0] - v[0] * t, p[1] - v[1] * t, p[2]]);
+                }
+                agg_time_s.extend(std::iter::repeat_n(0.0, wf.xyz.len()));
             } else {
-                ((wf.stamp_ns - frame.stamp_ns) as f64 * 1e-9) as f32
-            };
-            agg_time_s.extend(wf.time_s.iter().map(|t| t + shift_s));
+                agg.extend_from_slice(&wf.xyz);
+                // Relative to the current frame; frames moved by scene flow are on its time already.
+                let shift_s = if flow_aligned {
+                    0.0
+                } else {
+                    ((wf.stamp_ns - frame.stamp_ns) as f64 * 1e-9) as f32
+                };
+                agg_time_s.extend(wf.time_s.iter().map(|t| t + shift_s));
+            }
             tag.extend(wf.sensor.iter().map(|&s| (age as u8, s)));
             if wf.not_solid.len() == wf.xyz.len() {
                 not_solid.extend_from_slice(&wf.not_solid);
@@ -378,12 +404,13 @@ impl Discoverer {
         }
         stats.window_points = agg.len() as u32;
         let ground_at = |c: &[f64; 3]| ground.height_at(c[0] as f32, c[1] as f32).map(f64::from);
-        // Fits and judges one cluster: `Discard` for a see-through structure (its fragments must not
-        // come back at a finer scale), `Retry` for anything else that is not a vehicle.
-        let fit = |idx: &[u32]| -> (Verdict, Option<FittedBox>) {
+        // Fits one cluster's box before the dimension filter: `Err(Discard)` for a see-through
+        // structure (its fragments must not come back at a finer scale), `Err(Retry)` for anything
+        // else that cannot be a vehicle.
+        let fit_box = |idx: &[u32]| -> Result<FittedBox, Verdict> {
             let f = &self.params.filter;
             if idx.len() < f.min_points || idx.len() > f.max_points {
-                return (Verdict::Retry, None);
+                return Err(Verdict::Retry);
             }
             let (mut cx, mut cy) = (0.0_f64, 0.0_f64);
             let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
@@ -406,33 +433,39 @@ impl Discoverer {
                 || hi[1] - lo[1] > side_limit
                 || top_above_ground > f.max_height_m
             {
-                return (Verdict::Retry, None);
+                return Err(Verdict::Retry);
             }
             let sol = &self.params.solidity;
             if sol.max_see_through_share < 1.0 {
                 let through = idx.iter().filter(|&&i| not_solid[i as usize]).count();
                 if through as f32 > sol.max_see_through_share * idx.len() as f32 {
-                    return (Verdict::Discard, None);
+                    return Err(Verdict::Discard);
                 }
             }
-            let Ok(b) = fit_l_shape(&agg, idx, g, &self.params.lshape) else {
-                return (Verdict::Retry, None);
-            };
-            match self.params.filter.check(&b, idx.len()) {
-                Ok(()) => (Verdict::Accept, Some(b)),
-                Err(_) => (Verdict::Retry, None),
-            }
+            fit_l_shape(&agg, idx, g, &self.params.lshape).map_err(|_| Verdict::Retry)
         };
-        // An accepted box, or its two rigid parts when it is an articulated vehicle whose parts
-        // both fit as vehicles.
-        let split = |idx: Vec<u32>, b: FittedBox| -> Vec<(Vec<u32>, FittedBox)> {
-            if let Some((a, c)) = split_articulated(&agg, &idx, &b, &self.params.articulation)
-                && let ((Verdict::Accept, Some(ba)), (Verdict::Accept, Some(bc))) =
-                    (fit(&a), fit(&c))
+        // A fitted box that passes the dimension filter.
+        let fit = |idx: &[u32]| -> Option<FittedBox> {
+            let b = fit_box(idx).ok()?;
+            self.params.filter.check(&b, idx.len()).is_ok().then_some(b)
+        };
+        // Judges one cluster: its box when it passes the filter, or its two rigid parts when it
+        // is an articulated vehicle whose parts both do. The split is tried before the filter,
+        // since a tractor and trailer together may be longer than any rigid vehicle.
+        let judge = |idx: &[u32]| -> (Verdict, Vec<(Vec<u32>, FittedBox)>) {
+            let b = match fit_box(idx) {
+                Ok(b) => b,
+                Err(verdict) => return (verdict, Vec::new()),
+            };
+            if let Some((a, c)) = split_articulated(&agg, idx, &b, &self.params.articulation)
+                && let (Some(ba), Some(bc)) = (fit(&a), fit(&c))
             {
-                return vec![(a, ba), (c, bc)];
+                return (Verdict::Accept, vec![(a, ba), (c, bc)]);
             }
-            vec![(idx, b)]
+            match self.params.filter.check(&b, idx.len()) {
+                Ok(()) => (Verdict::Accept, vec![(idx.to_vec(), b)]),
+                Err(_) => (Verdict::Retry, Vec::new()),
+            }
         };
         let mut found: Vec<(Vec<u32>, FittedBox)> = Vec::new();
         match self.params.clusterer {
@@ -440,10 +473,8 @@ impl Discoverer {
                 let mut clusters = 0_u32;
                 let res = multi_scale_clusters(&agg, None, &self.params.multi_scale, |idx, _| {
                     clusters += 1;
-                    let (verdict, b) = fit(idx);
-                    if let Some(b) = b {
-                        found.extend(split(idx.to_vec(), b));
-                    }
+                    let (verdict, parts) = judge(idx);
+                    found.extend(parts);
                     verdict
                 });
                 stats.clusters = clusters;
@@ -463,9 +494,7 @@ impl Discoverer {
                                 continue;
                             }
                         }
-                        if let (_, Some(b)) = fit(&m) {
-                            found.extend(split(m, b));
-                        }
+                        found.extend(judge(&m).1);
                     }
                 }
             }

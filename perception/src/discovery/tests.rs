@@ -151,3 +151,101 @@ fn same_input_gives_identical_output() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn a_semi_longer_than_any_rigid_vehicle_is_split_into_tractor_and_trailer() {
+    // Cab (2.3 m, 3.6 m tall), chassis behind it (2.7 m, 1.0 m tall), a 0.3 m gap, then a
+    // 14.2 m trailer: 19.5 m in all, longer than the filter's longest vehicle (19 m), so the
+    // split must come before the filter.
+    let yaw = 0.3_f32;
+    let (s, c) = yaw.sin_cos();
+    let along = |u: f32| (5.0 + u * c, -4.0 + u * s);
+    let part = |u0: f32, l: f32, h: f32| {
+        let (x, y) = along(u0 + 0.5 * l);
+        (x, y, l, 2.5, h, yaw)
+    };
+    let boxes = [
+        part(0.0, 2.3, 3.6),
+        part(2.3, 2.7, 1.0),
+        part(5.3, 14.2, 4.0),
+    ];
+    let mut rng = SEED ^ 11;
+    let mut d = Discoverer::new(
+        DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        },
+        1,
+    )
+    .unwrap();
+    let (objs, _) = d.process(&frame(1, scene(&boxes, &mut rng)));
+    let mut lengths: Vec<f64> = objs.iter().map(|o| o.fitted.length_m).collect();
+    lengths.sort_by(f64::total_cmp);
+    assert_eq!(lengths.len(), 2, "{objs:#?}");
+    assert!((lengths[0] - 5.0).abs() < 0.4, "tractor {lengths:?}");
+    assert!((lengths[1] - 14.2).abs() < 0.4, "trailer {lengths:?}");
+}
+
+#[test]
+fn scene_flow_deskews_a_moving_car_to_the_frame_stamp() {
+    // A car at 10 m/s along x; each point is captured up to 0.1 s after its frame's stamp, so a
+    // sweep smears it 1 m forward. With scene flow the window is aligned and every point moved
+    // back to the stamp, so the box sits where the car was at the stamp and has its length.
+    let speed_mps = 10.0_f32;
+    let (l, w, h) = (4.6_f32, 1.9_f32, 1.5_f32);
+    let run = |flow: Option<FlowParams>| {
+        let mut d = Discoverer::new(
+            DiscoveryParams {
+                window_frames: 3,
+                flow,
+                ..DiscoveryParams::default()
+            },
+            1,
+        )
+        .unwrap();
+        let mut rng = SEED ^ 13;
+        let mut last = (Vec::new(), 0.0_f32);
+        for k in 0..3_i64 {
+            let x0 = -10.0 + speed_mps * 0.1 * k as f32;
+            let car = scene(&[(x0, 6.0, l, w, h, 0.0)], &mut rng);
+            let (mut xyz, mut time_s) = (Vec::new(), Vec::new());
+            for p in car {
+                // Ground points (z near -0.3) do not move; the car's do.
+                let t = 0.1 * lcg(&mut rng);
+                let moving = p[2] > -0.2;
+                xyz.push([p[0] + if moving { speed_mps * t } else { 0.0 }, p[1], p[2]]);
+                time_s.push(t);
+            }
+            let f = SyncFrame {
+                stamp_ns: k * 100_000_000,
+                clouds: vec![SensorCloud {
+                    sensor: 0,
+                    xyz_site: xyz,
+                    origin_site: None,
+                    time_s,
+                }],
+            };
+            last = (d.process(&f).0, x0);
+        }
+        last
+    };
+    let (objs, x0) = run(Some(FlowParams::default()));
+    let car = objs
+        .iter()
+        .find(|o| (o.fitted.centre[1] - 6.0).abs() < 1.0)
+        .unwrap_or_else(|| panic!("no car: {objs:#?}"));
+    assert!(
+        (car.fitted.centre[0] - f64::from(x0)).abs() < 0.15,
+        "centre {} vs {x0}",
+        car.fitted.centre[0]
+    );
+    assert!((car.fitted.length_m - f64::from(l)).abs() < 0.25, "{car:?}");
+    assert!(car.point_time_s.iter().all(|t| *t == 0.0));
+    // Unaligned, the three smeared sweeps put the box elsewhere and longer.
+    let (objs, _) = run(None);
+    let smeared = objs
+        .iter()
+        .find(|o| (o.fitted.centre[1] - 6.0).abs() < 1.0)
+        .expect("a car without flow");
+    assert!(smeared.fitted.length_m > f64::from(l) + 1.0, "{smeared:?}");
+}

@@ -28,6 +28,8 @@
 pub mod eval;
 mod icp;
 
+use std::collections::BTreeMap;
+
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
@@ -309,21 +311,22 @@ impl FlowResult {
 /// aligned onto the source frame), by the motion of their nearest source point within
 /// `max_dist_m`: the rigid transform of that point's matched cluster. Points with no source point
 /// that close, or whose nearest source point is noise or unmatched, stay (static). `source` must be
-/// the cloud `result` was computed from.
+/// the cloud `result` was computed from. Returns each point's displacement (zero when it stayed).
 pub fn carry_forward(
     result: &FlowResult,
     source: &[[f32; 3]],
     points: &mut [[f32; 3]],
     max_dist_m: f32,
-) {
+) -> Vec<[f32; 3]> {
+    let mut moved = vec![[0.0_f32; 3]; points.len()];
     if result.motions.is_empty() || points.is_empty() {
-        return;
+        return moved;
     }
     let Some(tree) = PartTree::new(source.to_vec()) else {
-        return;
+        return moved;
     };
     let max_sq = max_dist_m * max_dist_m;
-    for p in points.iter_mut() {
+    for (p, d) in points.iter_mut().zip(&mut moved) {
         let (d_sq, j) = tree.nearest_sq(*p);
         if d_sq > max_sq {
             continue;
@@ -332,9 +335,51 @@ pub fn carry_forward(
             continue;
         };
         if let Some(m) = result.motion_of(c) {
-            *p = apply(&m.target_from_source, *p);
+            let q = apply(&m.target_from_source, *p);
+            *d = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+            *p = q;
         }
     }
+    moved
+}
+
+/// Velocity of every *target* point, from the motion of the source cluster matched to its joint
+/// cluster (the one with the smallest alignment error when several are): where the point is
+/// minus where the motion says it was `dt_s` earlier, over `dt_s`. Points of unmatched clusters
+/// and noise get zero.
+pub fn target_velocities(result: &FlowResult, target: &[[f32; 3]], dt_s: f64) -> Vec<[f32; 3]> {
+    let mut v = vec![[0.0_f32; 3]; target.len()];
+    if dt_s <= 0.0 || result.motions.is_empty() {
+        return v;
+    }
+    // Best motion per target cluster (motions are sorted by source cluster; ties keep the first).
+    let mut best: BTreeMap<u32, &ClusterMotion> = BTreeMap::new();
+    for m in &result.motions {
+        best.entry(m.target_cluster)
+            .and_modify(|b| {
+                if m.error_m < b.error_m {
+                    *b = m;
+                }
+            })
+            .or_insert(m);
+    }
+    let inverse: BTreeMap<u32, Isometry3<f64>> = best
+        .iter()
+        .map(|(&c, m)| (c, m.target_from_source.inverse()))
+        .collect();
+    let inv_dt = (1.0 / dt_s) as f32;
+    for ((p, c), out) in target.iter().zip(&result.target_cluster).zip(&mut v) {
+        let Some(source_from_target) = u32::try_from(*c).ok().and_then(|c| inverse.get(&c)) else {
+            continue;
+        };
+        let q = apply(source_from_target, *p);
+        *out = [
+            (p[0] - q[0]) * inv_dt,
+            (p[1] - q[1]) * inv_dt,
+            (p[2] - q[2]) * inv_dt,
+        ];
+    }
+    v
 }
 
 /// One part (source or target side) of a joint cluster.

@@ -236,6 +236,44 @@ fn small_mover_beyond_the_clustering_radius_is_matched_in_the_dynamic_stage() {
 }
 
 #[test]
+fn target_points_of_a_moving_car_get_its_velocity_and_the_backdrop_none() {
+    let mut rng = ChaCha8Rng::seed_from_u64(SCENE_SEED + 5);
+    let pose = car_pose();
+    // 1.2 m forward in 0.1 s: 12 m/s along the 30 degree heading.
+    let truth = car_motion(1.2, 0.0);
+    let mut src = backdrop(&mut rng);
+    let n_back = src.len();
+    src.extend(transformed(&pose, &l_car(CAR_POINTS, &mut rng)));
+    let mut dst = backdrop(&mut rng);
+    dst.extend(transformed(&(truth * pose), &l_car(CAR_POINTS, &mut rng)));
+    let r = icp_flow(&src, &dst, DT_S, &FlowParams::default()).unwrap();
+    let v = target_velocities(&r, &dst, DT_S);
+    assert_eq!(v.len(), dst.len());
+    let (s, c) = 30f32.to_radians().sin_cos();
+    for w in &v[n_back..] {
+        assert!(
+            // Horizontal only: the vertical part carries the ICP's roll/pitch noise (up to 5 cm
+            // over the frame gap here), which is why discovery deskews in BEV.
+            (w[0] - 12.0 * c).abs() < 0.3 && (w[1] - 12.0 * s).abs() < 0.3,
+            "car point velocity {w:?}"
+        );
+    }
+    let back = max_norm(&v[..n_back]);
+    assert!(back < 0.1, "backdrop velocity {back} m/s");
+    // An older frame's copy of the car, already on the source's time, is carried with it, and the
+    // displacement carry_forward reports is the one it applied.
+    let mut older: Vec<[f32; 3]> = src[n_back..].iter().take(50).copied().collect();
+    let before = older.clone();
+    let moved = carry_forward(&r, &src, &mut older, 0.5);
+    for ((a, b), d) in before.iter().zip(&older).zip(&moved) {
+        for k in 0..3 {
+            assert!((b[k] - a[k] - d[k]).abs() < 1e-5);
+        }
+        assert!((d[0].hypot(d[1]) - 1.2).abs() < 0.05, "moved {d:?}");
+    }
+}
+
+#[test]
 fn same_input_gives_the_same_output_on_any_thread_count() {
     let mut rng = ChaCha8Rng::seed_from_u64(SCENE_SEED + 2);
     let pose = car_pose();

@@ -95,7 +95,9 @@ pub struct RefineParams {
     /// An online track's box is refitted to its aggregate every this many aligned instances
     /// (1: every frame), >= 1.
     pub online_refit_every: u32,
-    /// Height of the box: this quantile of the aggregate's heights above the ground, 0..1.
+    /// Height of the box: this quantile of the aggregate's heights above the ground, in [0.5, 1].
+    /// Default 0.99 (the maximum sits on range noise: on the 10 s crossing, offline ASE 0.086 with
+    /// 1.0, 0.067 with 0.99).
     pub height_quantile: f64,
     /// Extents of the aggregate's box: these quantiles of the points' projections on its axes
     /// (`q` and `1 - q`; 0: min and max), in [0, 0.2).
@@ -105,6 +107,12 @@ pub struct RefineParams {
     /// crossing with `rsu label --method refined`: 0 / 0.1 / 0.2 m gave NDS 78.7 / 80.2 / 79.5 and
     /// ASE 0.085 / 0.075 / 0.110).
     pub edge_band_m: f64,
+    /// Offline: each end face of the box is also placed at this quantile of the aligned
+    /// instances' own extreme projections, and the more outlying estimate is kept
+    /// (`offline::fit_to_instances`), in (0, 0.5]; `None`: the aggregate's faces alone (what
+    /// online refinement always uses). Default 0.5 (the median instance; on the 10 s crossing
+    /// offline ATE 0.122 -> 0.098 m and ASE 0.067 -> 0.051; 0.3 / 0.4 gave ASE 0.055 / 0.053).
+    pub instance_face_quantile: Option<f64>,
     /// Offline velocity source.
     pub velocity: VelocitySource,
     /// Frames faster than this (refined-centre velocity) take their heading from the motion, m/s.
@@ -144,9 +152,10 @@ impl Default for RefineParams {
             max_aggregate_points: 3000,
             online_max_aggregate_points: 800,
             online_refit_every: 3,
-            height_quantile: 1.0,
+            height_quantile: 0.99,
             extent_quantile: 0.01,
             edge_band_m: 0.1,
+            instance_face_quantile: Some(0.5),
             velocity: VelocitySource::Centred { half_window: 3 },
             heading_min_speed_mps: 1.5,
             stationary_speed_mps: 0.5,
@@ -207,6 +216,11 @@ impl RefineParams {
         }
         if !(0.0..0.2).contains(&self.extent_quantile) {
             return bad("extent_quantile", "must be in [0, 0.2)");
+        }
+        if let Some(q) = self.instance_face_quantile
+            && !(q > 0.0 && q <= 0.5)
+        {
+            return bad("instance_face_quantile", "must be in (0, 0.5]");
         }
         if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
             return bad("edge_band_m", "must be finite and non-negative");

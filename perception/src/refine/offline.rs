@@ -17,6 +17,8 @@ const NS_PER_S: f64 = 1e9;
 /// The growing aggregate's ICP target is rebuilt after every this many added instances (and
 /// after each of the first ones).
 const GROWING_TARGET_EVERY: usize = 5;
+/// Instances with fewer points do not place faces ([`fit_to_instances`]).
+const MIN_FACE_POINTS: usize = 10;
 
 /// One matched instance of a track, in its own box frame.
 #[derive(Debug, Clone)]
@@ -158,6 +160,76 @@ pub(super) fn fit_aggregate(
     }
     let (lo1, hi1) = face_positions(&mut along, extent_quantile, edge_band_m)?;
     let (lo2, hi2) = face_positions(&mut across, extent_quantile, edge_band_m)?;
+    let (m1, m2) = (0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2));
+    let centre = [c * m1 - s * m2, s * m1 + c * m2];
+    let (e1, e2) = (hi1 - lo1, hi2 - lo2);
+    let (length, width, yaw) = if e1 >= e2 {
+        (e1, e2, b.yaw)
+    } else {
+        (e2, e1, wrap_half_pi(b.yaw + std::f64::consts::FRAC_PI_2))
+    };
+    Some((
+        Pose2::new(centre[0], centre[1], yaw),
+        [length.max(0.1), width.max(0.1), height],
+    ))
+}
+
+/// The box of an aligned tracklet (object frame of the reference): `ref_from_box` and
+/// `[l, w, h]`. The heading comes from the L-shape search on the aggregate and the height from its
+/// `height_quantile`. Each end face (along the length) is the more outlying of two estimates: the
+/// aggregate's face ([`face_positions`] with `extent_quantile`, `edge_band_m`) and the
+/// `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
+/// for the far face). The aggregate's quantile moves inwards over an end face that few points
+/// sample, and most of all when many instances repeat one view (a parked car); the instances'
+/// median extreme does not. The side faces are the aggregate's: an instance's small rotation
+/// error widens its own extent across, which the median of instances would keep. Instances with
+/// fewer than `MIN_FACE_POINTS` points are skipped.
+pub(super) fn fit_to_instances(
+    agg: &[[f32; 3]],
+    instances: &[Vec<[f32; 3]>],
+    height_quantile: f64,
+    face_quantile: f64,
+    extent_quantile: f64,
+    edge_band_m: f64,
+) -> Option<(Pose2, [f64; 3])> {
+    let idx: Vec<u32> = (0..agg.len() as u32).collect();
+    let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
+    let mut z: Vec<f64> = agg.iter().map(|p| f64::from(p[2])).collect();
+    let height = quantile(&mut z, height_quantile)?.max(0.1);
+    let (s, c) = b.yaw.sin_cos();
+    // Per instance: min and max along, then across.
+    let mut ext: [Vec<f64>; 4] = Default::default();
+    for inst in instances.iter().filter(|i| i.len() >= MIN_FACE_POINTS) {
+        let mut e = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in inst {
+            let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+            let (a, r) = (c * x + s * y, -s * x + c * y);
+            e = [e[0].min(a), e[1].max(a), e[2].min(r), e[3].max(r)];
+        }
+        for (list, v) in ext.iter_mut().zip(e) {
+            list.push(v);
+        }
+    }
+    let [mut lo1, mut hi1, _, _] = ext;
+    let (ilo1, ihi1) = (
+        quantile(&mut lo1, face_quantile)?,
+        quantile(&mut hi1, 1.0 - face_quantile)?,
+    );
+    let mut along: Vec<f64> = Vec::with_capacity(agg.len());
+    let mut across: Vec<f64> = Vec::with_capacity(agg.len());
+    for p in agg {
+        let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+        along.push(c * x + s * y);
+        across.push(-s * x + c * y);
+    }
+    let (alo1, ahi1) = face_positions(&mut along, extent_quantile, edge_band_m)?;
+    let (lo2, hi2) = face_positions(&mut across, extent_quantile, edge_band_m)?;
+    let (lo1, hi1) = (alo1.min(ilo1), ahi1.max(ihi1));
     let (m1, m2) = (0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2));
     let centre = [c * m1 - s * m2, s * m1 + c * m2];
     let (e1, e2) = (hi1 - lo1, hi2 - lo2);
@@ -385,12 +457,40 @@ fn refine_tracklet(
         }
     }
     let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
-    let Some((ref_from_box, size)) = fit_aggregate(
-        &agg,
-        params.height_quantile,
-        params.extent_quantile,
-        params.edge_band_m,
-    ) else {
+    let fitted = match params.instance_face_quantile {
+        Some(q) => {
+            let in_ref: Vec<Vec<[f32; 3]>> = instances
+                .iter()
+                .zip(&ref_from_object)
+                .zip(&aligned)
+                .filter(|(_, a)| **a)
+                .map(|(((_, inst), ro), _)| {
+                    inst.local
+                        .iter()
+                        .map(|p| {
+                            let q = ro.apply([f64::from(p[0]), f64::from(p[1])]);
+                            [q[0] as f32, q[1] as f32, p[2]]
+                        })
+                        .collect()
+                })
+                .collect();
+            fit_to_instances(
+                &agg,
+                &in_ref,
+                params.height_quantile,
+                q,
+                params.extent_quantile,
+                params.edge_band_m,
+            )
+        }
+        None => fit_aggregate(
+            &agg,
+            params.height_quantile,
+            params.extent_quantile,
+            params.edge_band_m,
+        ),
+    };
+    let Some((ref_from_box, size)) = fitted else {
         return Ok(None);
     };
 

@@ -129,11 +129,10 @@ fn stationary_stretch_gives_one_pose() {
     assert!((boxes[0].centre_m[1] - 5.0).abs() < 0.05, "{:?}", boxes[0]);
 }
 
-/// Refinement parameters for the synthetic cars of these tests. Their points carry noise beyond
-/// the car's ends, which the wider 0.2 m face band absorbs; the default 0.1 m band is what the
-/// simulated crossing favours (`rsu label --method refined`, 10 s: NDS 80.2 vs 79.5, ASE 0.075 vs
-/// 0.110), and
-/// it measures the synthetic car 4.73 m long instead of 4.5 m.
+/// Refinement parameters for the synthetic cars of these tests. Their instances stay misaligned
+/// by a few centimetres along the length, which smears the aggregate's end faces; the wider 0.2 m
+/// face band absorbs that. With the default 0.1 m band (what the simulated crossing favours) the
+/// box comes out 4.73 m long for the 4.5 m car.
 fn synthetic_params() -> RefineParams {
     RefineParams {
         edge_band_m: 0.2,

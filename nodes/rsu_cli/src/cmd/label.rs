@@ -64,7 +64,8 @@ pub enum Method {
     /// Multi-scale clustering on a 3-frame window aggregated as it is (the paper's window, unaligned).
     #[value(name = "multiscale-3f")]
     Multiscale3f,
-    /// Multi-scale clustering on a 3-frame window, earlier frames aligned by scene flow (ICP-Flow).
+    /// Multi-scale clustering on a 3-frame window, earlier frames aligned by scene flow (ICP-Flow)
+    /// and every moving point deskewed to its frame's stamp with the flow's velocity.
     #[value(name = "multiscale-3f-flow")]
     Multiscale3fFlow,
     /// Single-scale DBSCAN on 1 frame (baseline).
@@ -167,7 +168,8 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Method::Refined)]
     pub method: Method,
     /// Align the earlier frames of a multi-frame window onto the current one by scene flow
-    /// (ICP-Flow) before aggregating them.
+    /// (ICP-Flow) before aggregating them, and deskew every point with the flow's velocity and its
+    /// capture time.
     #[arg(long)]
     pub flow: bool,
     /// The fixed (site) frame; default: the site config's, else the root of the /tf_static tree.
