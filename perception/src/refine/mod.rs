@@ -33,7 +33,8 @@ pub use icp::{BevTarget, IcpParams, IcpResult, icp_bev};
 pub use offline::refine_offline;
 pub use online::OnlineRefiner;
 pub use pipeline::{
-    PipelineParams, SequenceResult, StageTimes, discovery_box, labels_file, run_sequence, track_box,
+    FrameLabels, LabelStages, Labeler, PipelineParams, SequenceResult, StageTimes, discovery_box,
+    labels_file, run_sequence, track_box,
 };
 pub use pose::{PoseFit, PoseParams, fit_fixed_size_pose};
 

@@ -1,13 +1,162 @@
-//! The whole labelling pipeline over a sequence: discovery, tracking, online and offline
-//! refinement, each result as a nuScenes detection file.
+//! The labelling stages after discovery as one streaming pipeline ([`Labeler`]: the tracker,
+//! online refinement, offline refinement of each tracklet once its track has ended), and the
+//! whole pipeline over a sequence ([`run_sequence`]), each result as a nuScenes detection file.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use crate::discovery::{DiscoveredObject, Discoverer, DiscoveryParams, SyncFrame};
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
 use crate::track::{Detection, TrackOutput, Tracker, TrackerParams, Tracklet};
 
-use super::{FrameObjects, OnlineRefiner, RefineError, RefineParams, RefinedTrack, refine_offline};
+use super::{
+    FrameObjects, OnlineRefiner, RefineError, RefineParams, RefinedBox, RefinedTrack,
+    refine_offline,
+};
+
+/// Which stages a [`Labeler`] runs after the tracker.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LabelStages {
+    /// Online (causal) refinement of every frame's confirmed tracks.
+    pub online: bool,
+    /// Offline refinement of every tracklet once its track has ended.
+    pub offline: bool,
+}
+
+/// What one [`Labeler::push`] produces.
+#[derive(Debug, Clone, Default)]
+pub struct FrameLabels {
+    /// The tracker's confirmed tracks after this frame.
+    pub tracked: Vec<TrackOutput>,
+    /// Online refinement of this frame (empty unless [`LabelStages::online`]).
+    pub online: Vec<RefinedBox>,
+    /// The tracklets whose tracks ended at this frame (their boxes are for earlier frames).
+    pub finished: Vec<Tracklet>,
+    /// Offline refinement of `finished` (empty unless [`LabelStages::offline`]; tracklets
+    /// shorter than the length filter have none).
+    pub offline: Vec<RefinedTrack>,
+    /// Seconds spent in the tracker, online refinement and offline refinement, by the clock
+    /// given to [`Labeler::push_timed`] (zero from [`Labeler::push`]).
+    pub stage_s: [f64; 3],
+}
+
+/// The stages after discovery, frame by frame: the tracker, online refinement, and offline
+/// refinement of each tracklet as soon as its track ends, so a long bag streams. Offline, the
+/// labeler keeps the frames a live track's history reaches back to, and of each kept frame only
+/// the objects some track matched (the others' points are dropped, their slots stay so detection
+/// indices hold): memory follows the longest live track, not the bag. The refined tracks equal
+/// [`refine_offline`] over [`Tracker::finish`]'s tracklets, in the order the tracks end.
+#[derive(Debug, Clone)]
+pub struct Labeler {
+    tracker: Tracker,
+    online: Option<OnlineRefiner>,
+    offline: Option<(RefineParams, VecDeque<FrameObjects>)>,
+}
+
+impl Labeler {
+    /// A labeler with validated parameters running `stages`.
+    pub fn new(
+        tracker: TrackerParams,
+        refine: RefineParams,
+        stages: LabelStages,
+    ) -> Result<Self, RefineError> {
+        refine.validate()?;
+        Ok(Self {
+            tracker: Tracker::new(tracker)?,
+            online: if stages.online {
+                Some(OnlineRefiner::new(refine)?)
+            } else {
+                None
+            },
+            offline: stages.offline.then(|| (refine, VecDeque::new())),
+        })
+    }
+
+    /// Frames held for offline refinement.
+    pub fn buffered_frames(&self) -> usize {
+        self.offline.as_ref().map_or(0, |(_, f)| f.len())
+    }
+
+    /// Object points held for offline refinement.
+    pub fn buffered_points(&self) -> usize {
+        self.offline.as_ref().map_or(0, |(_, frames)| {
+            frames
+                .iter()
+                .flat_map(|f| f.objects.iter())
+                .map(|o| o.points.len())
+                .sum()
+        })
+    }
+
+    /// Tracks, updates and refines one frame (stamps strictly increasing).
+    pub fn push(
+        &mut self,
+        stamp_ns: i64,
+        objects: Vec<DiscoveredObject>,
+    ) -> Result<FrameLabels, RefineError> {
+        self.push_timed(stamp_ns, objects, &mut || 0.0)
+    }
+
+    /// [`Self::push`], timing each stage with `clock_s` (seconds; the library reads no clock).
+    pub fn push_timed(
+        &mut self,
+        stamp_ns: i64,
+        mut objects: Vec<DiscoveredObject>,
+        clock_s: &mut dyn FnMut() -> f64,
+    ) -> Result<FrameLabels, RefineError> {
+        let t0 = clock_s();
+        let detections: Vec<Detection> = objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection::from_discovered(o, i))
+            .collect();
+        let tracked = self.tracker.update(stamp_ns, &detections)?;
+        let t1 = clock_s();
+        let online = match &mut self.online {
+            Some(r) => r.update(stamp_ns, &tracked, &objects),
+            None => Vec::new(),
+        };
+        let t2 = clock_s();
+        let finished = self.tracker.drain_finished();
+        let mut offline = Vec::new();
+        if let Some((params, frames)) = &mut self.offline {
+            let matched = self.tracker.matched_detections();
+            for (i, o) in objects.iter_mut().enumerate() {
+                if matched.binary_search(&i).is_err() {
+                    o.points = Vec::new();
+                    o.point_time_s = Vec::new();
+                }
+            }
+            frames.push_back(FrameObjects { stamp_ns, objects });
+            offline = refine_offline(&finished, frames.make_contiguous(), params)?;
+            let oldest = self.tracker.oldest_live_stamp_ns().unwrap_or(i64::MAX);
+            while frames.front().is_some_and(|f| f.stamp_ns < oldest) {
+                frames.pop_front();
+            }
+        }
+        let t3 = clock_s();
+        Ok(FrameLabels {
+            tracked,
+            online,
+            finished,
+            offline,
+            stage_s: [t1 - t0, t2 - t1, t3 - t2],
+        })
+    }
+
+    /// Ends the sequence: the tracklets still open (live tracks and any not yet handed over),
+    /// sorted by id, and their offline refinement.
+    pub fn finish(self) -> Result<(Vec<Tracklet>, Vec<RefinedTrack>), RefineError> {
+        let tracklets = self.tracker.finish();
+        let refined = match &self.offline {
+            Some((params, frames)) => {
+                let frames: Vec<FrameObjects> = frames.iter().cloned().collect();
+                refine_offline(&tracklets, &frames, params)?
+            }
+            None => Vec::new(),
+        };
+        Ok((tracklets, refined))
+    }
+}
 
 /// Parameters of [`run_sequence`].
 #[derive(Debug, Clone, PartialEq)]
@@ -35,7 +184,8 @@ pub struct StageTimes {
     pub online_s: f64,
     /// The slowest frame of tracking plus online refinement.
     pub max_track_online_frame_s: f64,
-    /// Offline refinement of the whole sequence.
+    /// Offline refinement of the whole sequence (of each tracklet as its track ended, and of the
+    /// rest at the end).
     pub offline_s: f64,
 }
 
@@ -125,43 +275,50 @@ where
     I: IntoIterator<Item = SyncFrame>,
 {
     let mut discoverer = Discoverer::new(params.discovery.clone(), params.num_sensors)?;
-    let mut tracker = Tracker::new(params.tracker)?;
-    let mut online = OnlineRefiner::new(params.refine)?;
+    let mut labeler = Labeler::new(
+        params.tracker,
+        params.refine,
+        LabelStages {
+            online: true,
+            offline: true,
+        },
+    )?;
     let mut times = StageTimes::default();
     let mut stamps_ns = Vec::new();
     let mut kept: Vec<FrameObjects> = Vec::new();
     let (mut disc_boxes, mut track_boxes, mut online_boxes) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut tracklets, mut offline_tracks) = (Vec::new(), Vec::new());
     for frame in frames {
         let t0 = clock_s();
         let (objects, _) = discoverer.process(&frame);
         let t1 = clock_s();
-        let detections: Vec<Detection> = objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| Detection::from_discovered(o, i))
-            .collect();
-        let outputs = tracker.update(frame.stamp_ns, &detections)?;
-        let t2 = clock_s();
-        let refined = online.update(frame.stamp_ns, &outputs, &objects);
-        let t3 = clock_s();
-        times.frames += 1;
-        times.discovery_s += t1 - t0;
-        times.tracking_s += t2 - t1;
-        times.online_s += t3 - t2;
-        times.max_track_online_frame_s = times.max_track_online_frame_s.max(t3 - t1);
-        disc_boxes.extend(objects.iter().map(|o| discovery_box(frame.stamp_ns, o)));
-        track_boxes.extend(outputs.iter().map(|o| track_box(frame.stamp_ns, o)));
-        online_boxes.extend(refined.iter().map(|b| b.detection_box()));
-        stamps_ns.push(frame.stamp_ns);
         kept.push(FrameObjects {
             stamp_ns: frame.stamp_ns,
-            objects,
+            objects: objects.clone(),
         });
+        let out = labeler.push_timed(frame.stamp_ns, objects, clock_s)?;
+        let [track_s, online_s, offline_s] = out.stage_s;
+        times.frames += 1;
+        times.discovery_s += t1 - t0;
+        times.tracking_s += track_s;
+        times.online_s += online_s;
+        times.offline_s += offline_s;
+        times.max_track_online_frame_s = times.max_track_online_frame_s.max(track_s + online_s);
+        let objects = &kept[kept.len() - 1].objects;
+        disc_boxes.extend(objects.iter().map(|o| discovery_box(frame.stamp_ns, o)));
+        track_boxes.extend(out.tracked.iter().map(|o| track_box(frame.stamp_ns, o)));
+        online_boxes.extend(out.online.iter().map(|b| b.detection_box()));
+        tracklets.extend(out.finished);
+        offline_tracks.extend(out.offline);
+        stamps_ns.push(frame.stamp_ns);
     }
-    let tracklets = tracker.finish();
     let t0 = clock_s();
-    let offline_tracks = refine_offline(&tracklets, &kept, &params.refine)?;
-    times.offline_s = clock_s() - t0;
+    let (rest, refined) = labeler.finish()?;
+    times.offline_s += clock_s() - t0;
+    tracklets.extend(rest);
+    tracklets.sort_by_key(|t| t.id);
+    offline_tracks.extend(refined);
+    offline_tracks.sort_by_key(|t| t.track_id);
     let offline = labels_file(
         &stamps_ns,
         offline_tracks

@@ -6,7 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use super::*;
 use crate::boxfit::FittedBox;
 use crate::eval::iou::RotatedBox;
-use crate::track::{TrackOutput, Tracklet, TrackletEntry, wrap_half_pi, wrap_pi};
+use crate::track::{
+    Detection, TrackOutput, Tracker, TrackerParams, Tracklet, TrackletEntry, wrap_half_pi, wrap_pi,
+};
 
 /// Seed of the synthetic point noise.
 const NOISE_SEED: u64 = 7;
@@ -258,4 +260,66 @@ fn online_refiner_grows_a_bounded_aggregate_and_keeps_one_box_per_track() {
     // A track that is no longer reported loses its state.
     online.update(frames.len() as i64 * FRAME_NS, &[], &[]);
     assert_eq!(online.num_tracks(), 0);
+}
+
+/// A stream of cars, each driving past for 15 frames; a new one enters every 10 frames, so at
+/// most two are in view at once.
+fn passing_cars(frames: usize) -> Vec<FrameObjects> {
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 1);
+    (0..frames)
+        .map(|k| {
+            let mut objects = Vec::new();
+            for car_k in 0..=k / 10 {
+                let age = k - car_k * 10;
+                if age < 15 {
+                    let x = -10.0 + 0.8 * age as f64;
+                    objects.push(car(&mut rng, x, 4.0 * (car_k % 3) as f64, 0.0, 0.05));
+                }
+            }
+            FrameObjects {
+                stamp_ns: k as i64 * FRAME_NS,
+                objects,
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn streaming_labeler_matches_batch_refinement_and_bounds_its_buffer() {
+    let frames = passing_cars(200);
+    let tracker = TrackerParams::default();
+    let refine = RefineParams::default();
+    let mut labeler = Labeler::new(
+        tracker,
+        refine,
+        LabelStages {
+            online: false,
+            offline: true,
+        },
+    )
+    .unwrap();
+    let mut batch_tracker = Tracker::new(tracker).unwrap();
+    let mut streamed = Vec::new();
+    let mut max_buffered = 0;
+    for f in &frames {
+        let dets: Vec<Detection> = f
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection::from_discovered(o, i))
+            .collect();
+        batch_tracker.update(f.stamp_ns, &dets).unwrap();
+        let out = labeler.push(f.stamp_ns, f.objects.clone()).unwrap();
+        streamed.extend(out.offline);
+        max_buffered = max_buffered.max(labeler.buffered_frames());
+    }
+    let (_, rest) = labeler.finish().unwrap();
+    streamed.extend(rest);
+    streamed.sort_by_key(|t| t.track_id);
+    let batch = refine_offline(&batch_tracker.finish(), &frames, &refine).unwrap();
+    assert_eq!(batch.len(), 20, "one track per car");
+    assert_eq!(streamed, batch);
+    // A car is tracked for 15 frames and coasts until max_age_s: the buffer holds a few tracks'
+    // lifetimes, never the whole stream.
+    assert!(max_buffered <= 30, "buffered {max_buffered} of 200 frames");
 }

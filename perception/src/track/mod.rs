@@ -587,6 +587,23 @@ impl Tracker {
         Ok(out)
     }
 
+    /// The `index` of every detection some live track (confirmed or not) matched in the latest
+    /// frame, ascending. Only these can appear in a tracklet for that frame.
+    pub fn matched_detections(&self) -> Vec<usize> {
+        let mut v: Vec<usize> = self.tracks.iter().filter_map(|t| t.matched_now).collect();
+        v.sort_unstable();
+        v
+    }
+
+    /// The stamp of the oldest frame a live track's history (confirmed or not) starts at; frames
+    /// before it belong only to tracklets already handed over. `None` with no live track.
+    pub fn oldest_live_stamp_ns(&self) -> Option<i64> {
+        self.tracks
+            .iter()
+            .filter_map(|t| t.history.first().map(|e| e.stamp_ns))
+            .min()
+    }
+
     /// Confirmed tracklets of the tracks deleted so far (by deletion frame, then id); they are
     /// handed over once. Call it regularly in a live pipeline to bound memory.
     pub fn drain_finished(&mut self) -> Vec<Tracklet> {

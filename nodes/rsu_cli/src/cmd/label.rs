@@ -33,12 +33,13 @@ use rsu_perception::discovery::{
 use rsu_perception::flow::FlowParams;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::refine::geom::quantile;
-use rsu_perception::refine::{FrameObjects, OnlineRefiner, RefineParams, refine_offline};
-use rsu_perception::refine::{discovery_box, track_box};
+use rsu_perception::refine::{
+    LabelStages, Labeler, RefineParams, RefinedTrack, discovery_box, track_box,
+};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
 use rsu_perception::sim::SiteDescription;
 use rsu_perception::sync::{ApproxSync, Group};
-use rsu_perception::track::{Detection, Tracker, TrackerParams};
+use rsu_perception::track::TrackerParams;
 use rsu_perception::transform::{TfTree, isometry_from_ros, transform_points};
 use serde_json::json;
 
@@ -430,82 +431,69 @@ pub fn boxes_of(stamp_ns: i64, objects: &[DiscoveredObject]) -> Vec<DetectionBox
         .collect()
 }
 
-/// What follows discovery for the tracking methods.
+/// The stages after discovery for the tracking methods, and what each labels per frame.
 struct Stages {
-    tracker: Tracker,
-    online: Option<OnlineRefiner>,
-    /// Every frame's objects, for offline refinement (`refined` only).
-    frames: Option<Vec<FrameObjects>>,
+    labeler: Labeler,
+    method: Method,
 }
 
 impl Stages {
     fn new(method: Method) -> anyhow::Result<Option<Self>> {
-        if !matches!(method, Method::Refined | Method::Online | Method::Tracked) {
-            return Ok(None);
-        }
-        Ok(Some(Self {
-            tracker: Tracker::new(TrackerParams::default()).context("tracker parameters")?,
-            online: match method {
-                Method::Online => Some(
-                    OnlineRefiner::new(RefineParams::default()).context("refinement parameters")?,
-                ),
-                _ => None,
+        let stages = match method {
+            Method::Refined => LabelStages {
+                online: false,
+                offline: true,
             },
-            frames: (method == Method::Refined).then(Vec::new),
-        }))
+            Method::Online => LabelStages {
+                online: true,
+                offline: false,
+            },
+            Method::Tracked => LabelStages::default(),
+            _ => return Ok(None),
+        };
+        let labeler = Labeler::new(TrackerParams::default(), RefineParams::default(), stages)
+            .context("tracking and refinement parameters")?;
+        Ok(Some(Self { labeler, method }))
     }
 
-    /// The frame's labels after tracking (and online refinement); offline refinement stores the
-    /// objects and labels nothing until [`Self::finish`].
+    /// The frame's labels after tracking (and online refinement). Offline refinement labels the
+    /// earlier frames of each track that ended here: those boxes go straight into `labels`.
     fn frame(
         &mut self,
         stamp_ns: i64,
         objects: Vec<DiscoveredObject>,
+        labels: &mut DetectionFile,
     ) -> anyhow::Result<Vec<DetectionBox>> {
-        let dets: Vec<Detection> = objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| Detection::from_discovered(o, i))
-            .collect();
-        let outputs = self
-            .tracker
-            .update(stamp_ns, &dets)
+        let out = self
+            .labeler
+            .push(stamp_ns, objects)
             .with_context(|| format!("tracking frame {stamp_ns}"))?;
-        let boxes = if let Some(online) = &mut self.online {
-            online
-                .update(stamp_ns, &outputs, &objects)
-                .iter()
-                .map(|b| b.detection_box())
-                .collect()
-        } else if self.frames.is_some() {
-            Vec::new()
-        } else {
-            outputs.iter().map(|o| track_box(stamp_ns, o)).collect()
-        };
-        if let Some(frames) = &mut self.frames {
-            frames.push(FrameObjects { stamp_ns, objects });
-        }
-        Ok(boxes)
+        add_refined(labels, &out.offline);
+        Ok(match self.method {
+            Method::Online => out.online.iter().map(|b| b.detection_box()).collect(),
+            Method::Tracked => out.tracked.iter().map(|o| track_box(stamp_ns, o)).collect(),
+            _ => Vec::new(),
+        })
     }
 
-    /// Offline refinement of the whole sequence into `labels` (`refined` only).
+    /// Offline refinement of the tracks still open at the end (`refined` only).
     fn finish(self, labels: &mut DetectionFile) -> anyhow::Result<()> {
-        let Some(frames) = self.frames else {
-            return Ok(());
-        };
-        let tracklets = self.tracker.finish();
-        let tracks = refine_offline(&tracklets, &frames, &RefineParams::default())
-            .context("offline refinement")?;
-        for t in &tracks {
-            for b in &t.boxes {
-                labels
-                    .results
-                    .entry(DetectionFile::token(b.stamp_ns))
-                    .or_default()
-                    .push(b.detection_box());
-            }
-        }
+        let (_, refined) = self.labeler.finish().context("offline refinement")?;
+        add_refined(labels, &refined);
         Ok(())
+    }
+}
+
+/// Adds refined tracks' boxes to the labels of their frames.
+fn add_refined(labels: &mut DetectionFile, tracks: &[RefinedTrack]) {
+    for t in tracks {
+        for b in &t.boxes {
+            labels
+                .results
+                .entry(DetectionFile::token(b.stamp_ns))
+                .or_default()
+                .push(b.detection_box());
+        }
     }
 }
 
@@ -829,7 +817,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         let t = Instant::now();
         let (objects, stats) = discoverer.process(&f);
         let b = match &mut stages {
-            Some(st) => st.frame(f.stamp_ns, objects)?,
+            Some(st) => st.frame(f.stamp_ns, objects, &mut labels)?,
             None => boxes_of(f.stamp_ns, &objects),
         };
         times_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -854,7 +842,12 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             );
             render_frame(&dir.join(format!("{token}.png")), &f, &b, gt_boxes, &title)?;
         }
-        labels.results.insert(DetectionFile::token(f.stamp_ns), b);
+        // Offline refinement may already have labeled this frame (a track that ended here).
+        labels
+            .results
+            .entry(DetectionFile::token(f.stamp_ns))
+            .or_default()
+            .extend(b);
         frames += 1;
         bar.inc(1);
         if frames.is_multiple_of(log_every) {
