@@ -6,7 +6,13 @@
 //! height profile has a valley: along the length axis, the highest point per `bin_m` bin; the cut
 //! goes through the lowest bin at least `min_part_m` from either end, if that bin is at least
 //! `min_dip_m` below the highest points on *both* sides (the gap above the fifth wheel between a
-//! cab and a trailer's front wall). A bus or a rigid truck has a flat roof line and is not cut.
+//! cab and a trailer's front wall). The whole run of low bins around it (the tractor's chassis and
+//! the gap) goes to the shorter part, so the cut is at the foot of the longer part's end wall.
+//! A bus or a rigid truck has a flat roof line and is not cut.
+//!
+//! [`end_to_end`] finds two boxes that may be the pieces of one articulated vehicle clustered
+//! apart elsewhere than at its hitch (a cab alone, its chassis with the trailer); discovery
+//! re-cuts their union.
 
 use crate::boxfit::FittedBox;
 
@@ -21,6 +27,9 @@ pub struct ArticulationParams {
     pub min_part_m: f64,
     /// The valley is at least this much lower than the highest point on each side, metres.
     pub min_dip_m: f64,
+    /// Empty bins within this of a measured one are sampling holes, not valleys (they take their
+    /// neighbours' height), metres.
+    pub hole_m: f64,
 }
 
 impl Default for ArticulationParams {
@@ -30,6 +39,7 @@ impl Default for ArticulationParams {
             bin_m: 0.25,
             min_part_m: 2.0,
             min_dip_m: 0.8,
+            hole_m: 0.5,
         }
     }
 }
@@ -57,6 +67,21 @@ pub fn split_articulated(
         let b = ((along(p) / params.bin_m).floor().max(0.0) as usize).min(bins - 1);
         top[b] = top[b].max(f64::from(p[2]));
     }
+    // Sampling holes (bins no ring happened to hit, on a far roof or behind an occluder) are
+    // not valleys: an empty bin takes the highest of its neighbours within `hole_m`. A valley is
+    // measured low (a chassis), and an empty gap wider than that stays one.
+    let r = (params.hole_m / params.bin_m).round() as usize;
+    let top: Vec<f64> = (0..bins)
+        .map(|b| {
+            if top[b].is_finite() {
+                return top[b];
+            }
+            top[b.saturating_sub(r)..(b + r + 1).min(bins)]
+                .iter()
+                .copied()
+                .fold(f64::NEG_INFINITY, f64::max)
+        })
+        .collect();
     let edge = (params.min_part_m / params.bin_m).ceil() as usize;
     if 2 * edge >= bins {
         return None;
@@ -72,10 +97,26 @@ pub fn split_articulated(
         .iter()
         .copied()
         .fold(f64::NEG_INFINITY, f64::max);
-    if valley > left.min(right) - params.min_dip_m {
+    let floor = left.min(right) - params.min_dip_m;
+    if valley > floor {
         return None;
     }
-    let cut_m = (cut as f64 + 0.5) * params.bin_m;
+    // The valley is the run of low bins around the lowest one (the tractor's chassis and the
+    // gap behind it). It goes to the shorter side: a tractor's chassis reaches under the
+    // trailer's front, so the cut is at the foot of the longer part's end wall.
+    let (mut v0, mut v1) = (cut, cut);
+    while v0 > 0 && top[v0 - 1] <= floor {
+        v0 -= 1;
+    }
+    while v1 + 1 < bins && top[v1 + 1] <= floor {
+        v1 += 1;
+    }
+    let cut_m = if v0 < bins - 1 - v1 {
+        // The part before the valley is the shorter: cut after the valley.
+        (v1 + 1) as f64 * params.bin_m
+    } else {
+        v0 as f64 * params.bin_m
+    };
     let (mut a, mut b) = (Vec::new(), Vec::new());
     for &i in idx {
         if along(&xyz[i as usize]) < cut_m {
@@ -86,6 +127,49 @@ pub fn split_articulated(
     }
     (!a.is_empty() && !b.is_empty()).then_some((a, b))
 }
+
+/// Whether `a` and `b` lie end to end along the longer one's axis: the other's heading within
+/// `max_yaw_diff_rad` of it (modulo pi, or modulo pi/2 when the other is nearly square, as a cab
+/// is, so its length axis may lie across), centres within `max_lateral_m` across the axis, and
+/// the gap between their facing ends at most `max_gap_m` (or an overlap of at most that).
+pub fn end_to_end(
+    a: &FittedBox,
+    b: &FittedBox,
+    max_yaw_diff_rad: f64,
+    max_lateral_m: f64,
+    max_gap_m: f64,
+) -> bool {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    let (axis, other) = if a.length_m >= b.length_m {
+        (a, b)
+    } else {
+        (b, a)
+    };
+    let period = if other.length_m < NEARLY_SQUARE * other.width_m {
+        FRAC_PI_2
+    } else {
+        PI
+    };
+    let d = (other.yaw - axis.yaw).rem_euclid(period);
+    if d.min(period - d) > max_yaw_diff_rad {
+        return false;
+    }
+    let (s, c) = axis.yaw.sin_cos();
+    let (dx, dy) = (
+        other.centre[0] - axis.centre[0],
+        other.centre[1] - axis.centre[1],
+    );
+    let along = (dx * c + dy * s).abs();
+    let across = (-dx * s + dy * c).abs();
+    // The other's extent along the axis (its width when it lies across).
+    let rel = other.yaw - axis.yaw;
+    let other_along = other.length_m * rel.cos().abs() + other.width_m * rel.sin().abs();
+    let gap = along - 0.5 * (axis.length_m + other_along);
+    across <= max_lateral_m && gap.abs() <= max_gap_m
+}
+
+/// A box shorter than this times its width may have its length axis across the vehicle.
+const NEARLY_SQUARE: f64 = 1.3;
 
 #[cfg(test)]
 mod tests {
@@ -137,10 +221,46 @@ mod tests {
             .iter()
             .map(|&i| pts[i as usize][0])
             .fold(f32::MAX, f32::min);
+        // The chassis goes with the cab; the trailer starts at its front wall.
         assert!(
-            max_a < 3.5 && min_b > 2.3,
+            (3.3..3.5).contains(&max_a) && min_b >= 3.5,
             "cut between {max_a} and {min_b}"
         );
+    }
+
+    #[test]
+    fn a_square_cab_lying_across_is_end_to_end_with_its_trailer() {
+        let fitted = |x: f64, l: f64, w: f64, yaw: f64| FittedBox {
+            centre: [x, 0.2, 2.0],
+            length_m: l,
+            width_m: w,
+            height_m: 4.0,
+            yaw,
+            criterion_value: 0.0,
+        };
+        let trailer = fitted(10.0, 13.6, 2.5, 0.0);
+        // The cab's L-shape put its 2.5 m side along y: yaw pi/2, and its 2.3 m extent along x.
+        let cab = fitted(
+            10.0 - 6.8 - 0.4 - 1.15,
+            2.5,
+            2.3,
+            std::f64::consts::FRAC_PI_2,
+        );
+        assert!(end_to_end(&cab, &trailer, 0.15, 0.6, 1.5));
+        // A car two metres beside the trailer is not.
+        let beside = FittedBox {
+            centre: [10.0, 2.4, 0.8],
+            ..fitted(0.0, 4.5, 1.8, 0.0)
+        };
+        assert!(!end_to_end(&beside, &trailer, 0.15, 0.6, 1.5));
+        // Nor is a cab 3 m ahead of the trailer's front.
+        let far = fitted(
+            10.0 - 6.8 - 3.0 - 1.15,
+            2.5,
+            2.3,
+            std::f64::consts::FRAC_PI_2,
+        );
+        assert!(!end_to_end(&far, &trailer, 0.15, 0.6, 1.5));
     }
 
     #[test]

@@ -20,12 +20,13 @@ mod solidity;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
-pub use articulation::{ArticulationParams, split_articulated};
+pub use articulation::{ArticulationParams, end_to_end, split_articulated};
 pub use score::{ScoreInputs, score};
 pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
 use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
+use crate::eval::iou::{RotatedBox, bev_intersection_area_m2};
 use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
 
@@ -164,6 +165,19 @@ pub struct FrameStats {
 /// point of the previous frame, metres.
 const CARRY_MAX_DIST_M: f32 = 0.5;
 
+/// Two boxes whose BEV intersection is at least this share of the smaller one's area ...
+const MERGE_MIN_OVERLAP: f64 = 0.05;
+/// ... and whose points share a height band at least this tall, metres.
+const MERGE_MIN_Z_OVERLAP_M: f32 = 0.3;
+
+/// Two boxes are re-cut as one articulated vehicle when their headings differ by at most this
+/// (modulo pi), radians, ...
+const REJOIN_MAX_YAW_DIFF_RAD: f64 = 0.15;
+/// ... their centres are at most this far apart across the axis, metres, ...
+const REJOIN_MAX_LATERAL_M: f64 = 0.6;
+/// ... and their facing ends at most this far apart (or overlapping), metres.
+const REJOIN_MAX_GAP_M: f64 = 1.5;
+
 /// Moves every frame of `window` (newest first, each aligned onto the newest frame's time) onto
 /// the time of `current` by the scene flow from the newest window frame to `current`: the newest
 /// frame by its own flow, the older ones by the motion of their nearest point in it. Frames that
@@ -208,6 +222,17 @@ fn align_window(
         wf.velocity_mps = moved;
     }
     true
+}
+
+/// The BEV footprint of a fitted box.
+fn rotated_of(b: &FittedBox) -> RotatedBox {
+    RotatedBox {
+        center_m: b.centre,
+        length_m: b.length_m,
+        width_m: b.width_m,
+        height_m: b.height_m,
+        yaw_rad: b.yaw,
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -498,6 +523,83 @@ impl Discoverer {
                     }
                 }
             }
+        }
+        // Reassembly of vehicles clustered in pieces. Two overlapping boxes whose points share a
+        // height band (at a fine scale a dense window can cut a trailer into its side wall and its
+        // front) become one when their union fits as a vehicle. Two boxes end to end may be one articulated vehicle cut
+        // elsewhere than at its hitch (a cab alone, its chassis with the trailer): their union is
+        // re-cut at its valley. Each change is kept only when every new part fits as a vehicle.
+        let art = &self.params.articulation;
+        let mut budget = 4 * found.len();
+        'reassemble: while budget > 0 {
+            budget -= 1;
+            for i in 0..found.len() {
+                for j in i + 1..found.len() {
+                    let (a, b) = (&found[i].1, &found[j].1);
+                    let (ra, rb) = (rotated_of(a), rotated_of(b));
+                    let overlap = bev_intersection_area_m2(&ra, &rb)
+                        / ra.bev_area_m2().min(rb.bev_area_m2()).max(1e-6);
+                    // Pieces of one body share a height band; a crown above a car does not.
+                    let z_range = |idx: &[u32]| {
+                        idx.iter()
+                            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &k| {
+                                let z = agg[k as usize][2];
+                                (lo.min(z), hi.max(z))
+                            })
+                    };
+                    let overlapping = overlap >= MERGE_MIN_OVERLAP && {
+                        let (za, zb) = (z_range(&found[i].0), z_range(&found[j].0));
+                        za.1.min(zb.1) - za.0.max(zb.0) >= MERGE_MIN_Z_OVERLAP_M
+                    };
+                    let chained = a.length_m + b.length_m > art.min_length_m
+                        && end_to_end(
+                            a,
+                            b,
+                            REJOIN_MAX_YAW_DIFF_RAD,
+                            REJOIN_MAX_LATERAL_M,
+                            REJOIN_MAX_GAP_M,
+                        );
+                    if !overlapping && !chained {
+                        continue;
+                    }
+                    let mut union = found[i].0.clone();
+                    union.extend_from_slice(&found[j].0);
+                    union.sort_unstable();
+                    let Ok(ub) = fit_box(&union) else { continue };
+                    let parts = if let Some((p, q)) = split_articulated(&agg, &union, &ub, art)
+                        && let (Some(bp), Some(bq)) = (fit(&p), fit(&q))
+                    {
+                        vec![(p, bp), (q, bq)]
+                    } else if overlapping && self.params.filter.check(&ub, union.len()).is_ok() {
+                        vec![(union, ub)]
+                    } else {
+                        continue;
+                    };
+                    let sorted = |v: &[u32]| {
+                        let mut v = v.to_vec();
+                        v.sort_unstable();
+                        v
+                    };
+                    if parts.len() == 2
+                        && parts[0].0 == sorted(&found[i].0)
+                        && parts[1].0 == sorted(&found[j].0)
+                    {
+                        continue;
+                    }
+                    let mut parts = parts.into_iter();
+                    if let Some(p) = parts.next() {
+                        found[i] = p;
+                    }
+                    match parts.next() {
+                        Some(q) => found[j] = q,
+                        None => {
+                            found.remove(j);
+                        }
+                    }
+                    continue 'reassemble;
+                }
+            }
+            break;
         }
         let window_len = self.window.len() as u32;
         let mut objects: Vec<DiscoveredObject> = found

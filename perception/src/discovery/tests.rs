@@ -249,3 +249,37 @@ fn scene_flow_deskews_a_moving_car_to_the_frame_stamp() {
         .expect("a car without flow");
     assert!(smeared.fitted.length_m > f64::from(l) + 1.0, "{smeared:?}");
 }
+
+#[test]
+fn a_cab_clustered_apart_from_its_chassis_is_rejoined_with_it() {
+    // A 0.6 m gap behind the cab: at the finest radius (0.5 m) the cab is a cluster of its own
+    // and the chassis goes with the trailer. The two boxes lie end to end, so their union is
+    // re-cut at the foot of the trailer's front wall. (A cab shorter than the filter's shortest
+    // vehicle, 2.5 m, is never accepted on its own and so cannot be rejoined: it is lost.)
+    let yaw = -0.7_f32;
+    let (s, c) = yaw.sin_cos();
+    let part = |u0: f32, l: f32, h: f32| {
+        let u = u0 + 0.5 * l;
+        (-8.0 + u * c, 6.0 + u * s, l, 2.5, h, yaw)
+    };
+    let boxes = [
+        part(0.0, 2.6, 3.6),
+        part(3.2, 2.1, 1.0),
+        part(5.6, 13.6, 4.0),
+    ];
+    let mut rng = SEED ^ 17;
+    let mut d = Discoverer::new(
+        DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        },
+        1,
+    )
+    .unwrap();
+    let (objs, _) = d.process(&frame(1, scene(&boxes, &mut rng)));
+    let mut lengths: Vec<f64> = objs.iter().map(|o| o.fitted.length_m).collect();
+    lengths.sort_by(f64::total_cmp);
+    assert_eq!(lengths.len(), 2, "{objs:#?}");
+    assert!((lengths[0] - 5.3).abs() < 0.4, "tractor {lengths:?}");
+    assert!((lengths[1] - 13.6).abs() < 0.4, "trailer {lengths:?}");
+}

@@ -118,6 +118,8 @@ pub struct RefineParams {
     pub velocity: VelocitySource,
     /// Frames faster than this (refined-centre velocity) take their heading from the motion, m/s.
     pub heading_min_speed_mps: f64,
+    /// ... when they are part of a run of at least this many such frames (offline), >= 1.
+    pub heading_min_moving_frames: usize,
     /// Frames slower than this are stationary; a run of stationary frames gets one pose, m/s.
     pub stationary_speed_mps: f64,
     /// Shortest stationary run given one pose, frames.
@@ -159,6 +161,7 @@ impl Default for RefineParams {
             instance_face_quantile: Some(0.5),
             velocity: VelocitySource::Centred { half_window: 3 },
             heading_min_speed_mps: 1.5,
+            heading_min_moving_frames: 5,
             stationary_speed_mps: 0.5,
             min_stationary_frames: 3,
             fill_coasting: true,
@@ -179,6 +182,9 @@ impl RefineParams {
         };
         if self.min_tracklet_hits == 0 {
             return bad("min_tracklet_hits", "must be at least 1");
+        }
+        if self.heading_min_moving_frames < 1 {
+            return bad("heading_min_moving_frames", "must be at least 1");
         }
         if self.icp.max_iterations == 0 {
             return bad("icp.max_iterations", "must be at least 1");

@@ -175,8 +175,8 @@ pub(super) fn fit_aggregate(
 }
 
 /// The box of an aligned tracklet (object frame of the reference): `ref_from_box` and
-/// `[l, w, h]`. The heading comes from the L-shape search on the aggregate and the height from its
-/// `height_quantile`. Each end face (along the length) is the more outlying of two estimates: the
+/// `[l, w, h]`. The heading comes from the L-shape search on the aggregate; the height is the
+/// aggregate's `height_quantile`, at most the median instance's top. Each end face (along the length) is the more outlying of two estimates: the
 /// aggregate's face ([`face_positions`] with `extent_quantile`, `edge_band_m`) and the
 /// `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
 /// for the far face). The aggregate's quantile moves inwards over an end face that few points
@@ -197,25 +197,22 @@ pub(super) fn fit_to_instances(
     let mut z: Vec<f64> = agg.iter().map(|p| f64::from(p[2])).collect();
     let height = quantile(&mut z, height_quantile)?.max(0.1);
     let (s, c) = b.yaw.sin_cos();
-    // Per instance: min and max along, then across.
-    let mut ext: [Vec<f64>; 4] = Default::default();
+    // Per instance: min and max along, then its top.
+    let mut ext: [Vec<f64>; 3] = Default::default();
     for inst in instances.iter().filter(|i| i.len() >= MIN_FACE_POINTS) {
-        let mut e = [
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ];
+        let mut e = [f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
         for p in inst {
-            let (x, y) = (f64::from(p[0]), f64::from(p[1]));
-            let (a, r) = (c * x + s * y, -s * x + c * y);
-            e = [e[0].min(a), e[1].max(a), e[2].min(r), e[3].max(r)];
+            let a = c * f64::from(p[0]) + s * f64::from(p[1]);
+            e = [e[0].min(a), e[1].max(a), e[2].max(f64::from(p[2]))];
         }
         for (list, v) in ext.iter_mut().zip(e) {
             list.push(v);
         }
     }
-    let [mut lo1, mut hi1, _, _] = ext;
+    let [mut lo1, mut hi1, mut tops] = ext;
+    // A few instances merged with something above (a tree crown) must not raise the box: the
+    // height is at most the median instance's top.
+    let height = height.min(quantile(&mut tops, 0.5)?.max(0.1));
     let (ilo1, ihi1) = (
         quantile(&mut lo1, face_quantile)?,
         quantile(&mut hi1, 1.0 - face_quantile)?,
@@ -544,13 +541,31 @@ fn refine_tracklet(
     }
 
     // 6. Heading: along the motion where the object moves, carried to its slow frames.
+    // Only sustained motion counts: a parked car whose re-solved poses jump while something
+    // passes in front of it gets a few fast frames, which must not turn it around.
+    let fast: Vec<bool> = slots
+        .iter()
+        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) >= params.heading_min_speed_mps)
+        .collect();
+    let mut sustained = vec![false; slots.len()];
+    let mut k = 0;
+    while k < fast.len() {
+        let start = k;
+        while k < fast.len() && fast[k] {
+            k += 1;
+        }
+        if k - start >= params.heading_min_moving_frames {
+            sustained[start..k].fill(true);
+        }
+        k = k.max(start + 1);
+    }
     let moving: Vec<(usize, f64)> = slots
         .iter()
         .enumerate()
-        .filter(|(_, s)| s.velocity_mps[0].hypot(s.velocity_mps[1]) >= params.heading_min_speed_mps)
+        .filter(|(k, _)| sustained[*k])
         .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
         .collect();
-    let resolved = t.heading_resolved || !moving.is_empty();
+    let resolved = !moving.is_empty();
     for (k, slot) in slots.iter_mut().enumerate() {
         let Some(pose) = slot.pose.as_mut() else {
             continue;
