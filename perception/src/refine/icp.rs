@@ -2,13 +2,17 @@
 //! alignment of two instances of one object is a planar rigid transform.
 //!
 //! Each iteration transforms the source by the current estimate, finds each point's nearest target
-//! point (kiddo k-d tree, squared Euclidean distances), keeps the pairs closer than the current
-//! correspondence gate (shrinking linearly from `max_correspondence_m` to `min_correspondence_m`
-//! over the first quarter of the iterations, at most 5), and solves the closed-form point-to-point
-//! step ([`procrustes_2d`]), or optionally a point-to-line step (distances along the target's
-//! local normals, from the PCA of each target point's neighbours). Known limit: point-to-point
-//! matching stalls a few centimetres short when sliding along a densely sampled edge. It stops when the increment is below `convergence_m` (translation, and the
-//! rotation times a 2 m lever arm) at the final gate.
+//! point within the current correspondence gate (shrinking linearly from `max_correspondence_m` to
+//! `min_correspondence_m` over the first quarter of the iterations, at most 5), and solves the
+//! closed-form point-to-point step ([`procrustes_2d`]) on those pairs, or optionally a
+//! point-to-line step (distances along the target's local normals, from the PCA of each target
+//! point's neighbours). The nearest-point search is exact (squared Euclidean distances, ties to
+//! the lower target index) over a uniform grid of the target ([`BevTarget`]). Known limit:
+//! point-to-point matching stalls a few centimetres short when sliding along a densely sampled
+//! edge. It stops when the increment is below `convergence_m` (translation, and the rotation times
+//! a 2 m lever arm) at the final gate.
+
+use std::sync::OnceLock;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 
@@ -66,18 +70,23 @@ pub struct IcpResult {
     pub converged: bool,
 }
 
-/// The target of [`icp_bev`]: BEV points and their k-d tree, built once and queried by every
-/// instance aligned to it.
+/// The target of [`icp_bev`]: BEV points and their search structure, built once and queried by
+/// every instance aligned to it. Nearest-point queries go to a uniform grid of the points; a
+/// kiddo k-d tree (the points' normals for point-to-line steps, and the queries of a target with
+/// a coordinate that is not finite) is built on first use.
 #[derive(Debug)]
 pub struct BevTarget {
     points: Vec<[f64; 2]>,
-    /// Unit normal of the local line through each point (PCA of its neighbours).
-    normals: Vec<[f64; 2]>,
-    tree: Option<ImmutableKdTree<f64, 2>>,
+    /// Exact nearest-neighbour search within a radius; `None` when empty or not finite.
+    grid: Option<BevGrid>,
+    /// k-d tree of the points, on first use.
+    tree: OnceLock<Option<ImmutableKdTree<f64, 2>>>,
+    /// Unit normal of the local line through each point (PCA of its neighbours), on first use.
+    normals: OnceLock<Vec<[f64; 2]>>,
 }
 
 impl Clone for BevTarget {
-    /// The tree is rebuilt from the points (the k-d tree itself is not `Clone`).
+    /// The search structures are rebuilt from the points (the k-d tree is not `Clone`).
     fn clone(&self) -> Self {
         Self::new(self.points.clone())
     }
@@ -86,23 +95,42 @@ impl Clone for BevTarget {
 impl BevTarget {
     /// A target from BEV points (an empty set gives a target nothing aligns to).
     pub fn new(points: Vec<[f64; 2]>) -> Self {
-        let tree = if points.is_empty() {
-            None
-        } else {
-            ImmutableKdTree::new_from_slice(&points).ok()
-        };
-        let normals = match tree.as_ref() {
-            Some(t) => points
+        Self {
+            grid: BevGrid::new(&points),
+            points,
+            tree: OnceLock::new(),
+            normals: OnceLock::new(),
+        }
+    }
+
+    /// The k-d tree (built on the first call); `None` when empty.
+    fn tree(&self) -> Option<&ImmutableKdTree<f64, 2>> {
+        self.tree
+            .get_or_init(|| {
+                if self.points.is_empty() {
+                    None
+                } else {
+                    ImmutableKdTree::new_from_slice(&self.points).ok()
+                }
+            })
+            .as_ref()
+    }
+
+    /// Whether anything can align to the target.
+    fn searchable(&self) -> bool {
+        self.grid.is_some() || self.tree().is_some()
+    }
+
+    /// The points' normals (computed on the first call).
+    fn normals(&self) -> &[[f64; 2]] {
+        self.normals.get_or_init(|| match self.tree() {
+            Some(t) => self
+                .points
                 .iter()
-                .map(|p| local_normal(t, &points, *p))
+                .map(|p| local_normal(t, &self.points, *p))
                 .collect(),
             None => Vec::new(),
-        };
-        Self {
-            points,
-            normals,
-            tree,
-        }
+        })
     }
 
     /// The target's points.
@@ -110,18 +138,222 @@ impl BevTarget {
         &self.points
     }
 
-    /// Nearest target point, its normal and its squared distance.
-    fn nearest(
-        &self,
-        tree: &ImmutableKdTree<f64, 2>,
-        q: [f64; 2],
-    ) -> Option<([f64; 2], [f64; 2], f64)> {
-        let hit = tree
-            .query(&q)
-            .nearest_one::<SquaredEuclidean<f64>>()
-            .execute();
-        let i = hit.item as usize;
-        Some((*self.points.get(i)?, *self.normals.get(i)?, hit.distance))
+    /// The nearest target point within squared distance `max_sq` of `q`: its index, the point
+    /// and the squared distance.
+    fn nearest_within(&self, q: [f64; 2], max_sq: f64) -> Option<(usize, [f64; 2], f64)> {
+        let (i, dist_sq) = match self.grid.as_ref() {
+            Some(grid) => grid.nearest_within(q, max_sq)?,
+            None => {
+                let hit = self
+                    .tree()?
+                    .query(&q)
+                    .nearest_one::<SquaredEuclidean<f64>>()
+                    .execute();
+                (hit.item as usize, hit.distance)
+            }
+        };
+        (dist_sq <= max_sq).then_some((i, *self.points.get(i)?, dist_sq))
+    }
+}
+
+/// Exact nearest-neighbour search within a radius over BEV points binned in a uniform grid (cells
+/// in CSR form, the side 0.6 times the mean spacing the points would have if they filled their
+/// bounding box, at most 4 cells a point): the 3 x 3 cells around the query first, then ring by
+/// ring until the next ring is farther than the best distance so far or than the radius. Each
+/// row of a ring is one contiguous run of points. Ties go to the lower point index. For the ICP's
+/// gated queries on a few hundred points this is cheaper than the k-d tree (whose leaves hold up
+/// to 32 points, each scanned).
+#[derive(Debug)]
+struct BevGrid {
+    origin: [f64; 2],
+    cell_m: f64,
+    inv_cell: f64,
+    nx: i64,
+    ny: i64,
+    /// `starts[c]..starts[c + 1]` are cell `c`'s entries (`c = iy * nx + ix`).
+    starts: Vec<u32>,
+    /// The points, ordered by cell and within a cell by index.
+    points: Vec<[f64; 2]>,
+    /// Each entry's index into the target's points.
+    index: Vec<u32>,
+}
+
+/// Cell side over the mean spacing of the points if they filled their bounding box.
+const GRID_CELL_FACTOR: f64 = 0.6;
+
+/// Margin on the ring distance bounds, cells (far above the rounding of the cell lookups).
+const GRID_MARGIN_CELLS: f64 = 1e-6;
+
+impl BevGrid {
+    /// The grid of `points`; `None` when empty, a coordinate is not finite, or too many.
+    fn new(points: &[[f64; 2]]) -> Option<Self> {
+        if points.is_empty() || points.len() >= u32::MAX as usize {
+            return None;
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points {
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                return None;
+            }
+            for a in 0..2 {
+                lo[a] = lo[a].min(p[a]);
+                hi[a] = hi[a].max(p[a]);
+            }
+        }
+        let ext = [hi[0] - lo[0], hi[1] - lo[1]];
+        if !(ext[0].is_finite() && ext[1].is_finite()) {
+            return None;
+        }
+        let n = points.len() as f64;
+        let max_cells = 4.0 * n + 64.0;
+        let mut cell_m = (GRID_CELL_FACTOR * (ext[0] * ext[1] / n).sqrt()).max(1e-3);
+        while (ext[0] / cell_m + 1.0) * (ext[1] / cell_m + 1.0) > max_cells {
+            cell_m *= 1.5;
+        }
+        let inv_cell = 1.0 / cell_m;
+        let nx = (ext[0] * inv_cell) as i64 + 1;
+        let ny = (ext[1] * inv_cell) as i64 + 1;
+        let cell_of = |p: &[f64; 2]| -> usize {
+            let ix = (((p[0] - lo[0]) * inv_cell) as i64).clamp(0, nx - 1);
+            let iy = (((p[1] - lo[1]) * inv_cell) as i64).clamp(0, ny - 1);
+            (iy * nx + ix) as usize
+        };
+        let cells: Vec<usize> = points.iter().map(cell_of).collect();
+        let mut starts = vec![0_u32; (nx * ny) as usize + 1];
+        for &c in &cells {
+            starts[c + 1] += 1;
+        }
+        for c in 1..starts.len() {
+            starts[c] += starts[c - 1];
+        }
+        let mut fill = starts.clone();
+        let mut sorted = vec![[0.0; 2]; points.len()];
+        let mut index = vec![0_u32; points.len()];
+        for (i, (p, &c)) in points.iter().zip(&cells).enumerate() {
+            let slot = fill[c] as usize;
+            fill[c] += 1;
+            sorted[slot] = *p;
+            index[slot] = i as u32;
+        }
+        Some(Self {
+            origin: lo,
+            cell_m,
+            inv_cell,
+            nx,
+            ny,
+            starts,
+            points: sorted,
+            index,
+        })
+    }
+
+    /// Index and squared distance of the point nearest to `q` with a squared distance at most
+    /// `max_sq` (ties: the lower index).
+    fn nearest_within(&self, q: [f64; 2], max_sq: f64) -> Option<(usize, f64)> {
+        // Nothing can be in range when the grid's box (one cell wider) is not; the relative margin
+        // is far above the rounding of the distances.
+        let hi = [
+            self.origin[0] + (self.nx + 1) as f64 * self.cell_m,
+            self.origin[1] + (self.ny + 1) as f64 * self.cell_m,
+        ];
+        let out = |a: usize| (self.origin[a] - q[a]).max(q[a] - hi[a]).max(0.0);
+        let (ox, oy) = (out(0), out(1));
+        if ox * ox + oy * oy > max_sq * (1.0 + 1e-9) {
+            return None;
+        }
+        let fx = (q[0] - self.origin[0]) * self.inv_cell;
+        let fy = (q[1] - self.origin[1]) * self.inv_cell;
+        let mut best = Best {
+            index: u32::MAX,
+            sq: max_sq,
+        };
+        // A query that is not finite, or so far out that cell arithmetic could overflow (only with
+        // a huge radius): every point.
+        const FAR_CELLS: f64 = (1_u64 << 40) as f64;
+        if !(fx.abs() < FAR_CELLS && fy.abs() < FAR_CELLS) {
+            for (p, &i) in self.points.iter().zip(&self.index) {
+                best.consider(q, p, i);
+            }
+            return best.hit();
+        }
+        let (cx, cy) = (fx.floor() as i64, fy.floor() as i64);
+        // Distance from `q` to its cell's nearest side, in cells.
+        let (rx, ry) = (fx - cx as f64, fy - cy as f64);
+        let inset = rx.min(1.0 - rx).min(ry).min(1.0 - ry).max(0.0);
+        // Rings nearer than this lie entirely outside the grid.
+        let k_out = [-cx, cx - (self.nx - 1), -cy, cy - (self.ny - 1), 0]
+            .into_iter()
+            .max()
+            .unwrap_or(0);
+        // Every point of ring k (k >= 1) is at least k - 1 cells plus the inset away.
+        let ring_is_out = |k: i64, best_sq: f64| {
+            let bound_m = ((k - 1) as f64 + inset - GRID_MARGIN_CELLS) * self.cell_m;
+            bound_m > 0.0 && bound_m * bound_m > best_sq
+        };
+        // Cells `ix0..=ix1` of row `iy` (clipped to the grid) are one run of entries.
+        let scan_row = |best: &mut Best, iy: i64, ix0: i64, ix1: i64| {
+            let (ix0, ix1) = (ix0.max(0), ix1.min(self.nx - 1));
+            if iy < 0 || iy >= self.ny || ix0 > ix1 {
+                return;
+            }
+            let row = iy * self.nx;
+            let a = self.starts[(row + ix0) as usize] as usize;
+            let b = self.starts[(row + ix1 + 1) as usize] as usize;
+            for (p, &i) in self.points[a..b].iter().zip(&self.index[a..b]) {
+                best.consider(q, p, i);
+            }
+        };
+        let covers_grid =
+            |k: i64| cx - k <= 0 && cy - k <= 0 && cx + k >= self.nx - 1 && cy + k >= self.ny - 1;
+        // First the whole block of rings up to `k` (at least the 3 x 3 cells around `q`: the
+        // nearest point is rarely in `q`'s cell alone), then ring by ring.
+        if k_out >= 1 && ring_is_out(k_out, best.sq) {
+            return None;
+        }
+        let mut k = k_out.max(1);
+        for iy in cy - k..=cy + k {
+            scan_row(&mut best, iy, cx - k, cx + k);
+        }
+        while !covers_grid(k) {
+            k += 1;
+            if ring_is_out(k, best.sq) {
+                break;
+            }
+            scan_row(&mut best, cy - k, cx - k, cx + k);
+            scan_row(&mut best, cy + k, cx - k, cx + k);
+            for iy in cy - k + 1..=cy + k - 1 {
+                scan_row(&mut best, iy, cx - k, cx - k);
+                scan_row(&mut best, iy, cx + k, cx + k);
+            }
+        }
+        best.hit()
+    }
+}
+
+/// The best candidate of a [`BevGrid`] query so far.
+struct Best {
+    /// Its index; `u32::MAX` while there is none.
+    index: u32,
+    /// Its squared distance, or the radius's while there is none.
+    sq: f64,
+}
+
+impl Best {
+    /// Takes point `i` at `p` if it is nearer to `q` (ties: the lower index; the first within
+    /// the radius while there is none, as every index is below `u32::MAX`).
+    #[inline]
+    fn consider(&mut self, q: [f64; 2], p: &[f64; 2], i: u32) {
+        let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+        let d = dx * dx + dy * dy;
+        if d < self.sq || (d == self.sq && i < self.index) {
+            self.index = i;
+            self.sq = d;
+        }
+    }
+
+    /// Index and squared distance, if any.
+    fn hit(&self) -> Option<(usize, f64)> {
+        (self.index != u32::MAX).then_some((self.index as usize, self.sq))
     }
 }
 
@@ -157,10 +389,11 @@ fn local_normal(tree: &ImmutableKdTree<f64, 2>, points: &[[f64; 2]], p: [f64; 2]
 
 /// The increment minimising `sum (n . (R q + t - d))^2` (linearised in the rotation):
 /// point-to-line ICP, which slides along edges where point-to-point ICP stalls.
-fn point_to_line_step(pairs: &[([f64; 2], [f64; 2], [f64; 2])]) -> Option<Pose2> {
+/// `normals[i]` is the target normal at `pairs[i].1`.
+fn point_to_line_step(pairs: &[([f64; 2], [f64; 2])], normals: &[[f64; 2]]) -> Option<Pose2> {
     let mut h = nalgebra::Matrix3::<f64>::zeros();
     let mut g = nalgebra::Vector3::<f64>::zeros();
-    for (q, d, n) in pairs {
+    for ((q, d), n) in pairs.iter().zip(normals) {
         let j = nalgebra::Vector3::new(n[0], n[1], n[1] * q[0] - n[0] * q[1]);
         let r = n[0] * (q[0] - d[0]) + n[1] * (q[1] - d[1]);
         h += j * j.transpose();
@@ -218,17 +451,23 @@ pub fn icp_bev(
         iterations: 0,
         converged: false,
     };
-    let Some(tree) = target.tree.as_ref() else {
+    if !target.searchable() {
         return failed;
-    };
+    }
     let src = stride_subsample(source, params.max_source_points);
     if src.len() < 3 {
         return failed;
     }
     let iters = params.max_iterations.max(1);
     let ramp = (iters / 4).clamp(1, 5);
+    let target_normals = if params.point_to_line {
+        target.normals()
+    } else {
+        &[]
+    };
     let mut pose = init;
-    let mut pairs: Vec<([f64; 2], [f64; 2], [f64; 2])> = Vec::with_capacity(src.len());
+    let mut pairs: Vec<([f64; 2], [f64; 2])> = Vec::with_capacity(src.len());
+    let mut normals: Vec<[f64; 2]> = Vec::new();
     let mut result = failed;
     for it in 0..iters {
         let t = (it as f64 / ramp as f64).min(1.0);
@@ -236,13 +475,19 @@ pub fn icp_bev(
             + (params.min_correspondence_m - params.max_correspondence_m) * t;
         let gate_sq = gate_m * gate_m;
         pairs.clear();
+        normals.clear();
         let mut sq_sum = 0.0;
+        let map = pose.mapper();
         for s in &src {
-            let q = pose.apply(*s);
-            if let Some((d, n, dist_sq)) = target.nearest(tree, q)
-                && dist_sq <= gate_sq
-            {
-                pairs.push((q, d, n));
+            let q = map(*s);
+            if let Some((i, d, dist_sq)) = target.nearest_within(q, gate_sq) {
+                if params.point_to_line {
+                    let Some(n) = target_normals.get(i) else {
+                        continue;
+                    };
+                    normals.push(*n);
+                }
+                pairs.push((q, d));
                 sq_sum += dist_sq;
             }
         }
@@ -262,10 +507,9 @@ pub fn icp_bev(
             break;
         }
         let step = if params.point_to_line {
-            point_to_line_step(&pairs)
+            point_to_line_step(&pairs, &normals)
         } else {
-            let pp: Vec<([f64; 2], [f64; 2])> = pairs.iter().map(|(q, d, _)| (*q, *d)).collect();
-            procrustes_2d(&pp)
+            procrustes_2d(&pairs)
         };
         let Some(step) = step else {
             break;
@@ -286,6 +530,9 @@ pub fn icp_bev(
 
 #[cfg(test)]
 mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
     use super::*;
 
     /// The BEV outline of a 4.5 x 1.8 m car seen from two sides (an L), 5 cm spacing.
@@ -343,6 +590,118 @@ mod tests {
         assert!((e.y_m - truth.y_m).abs() < 0.01, "{e:?}");
         assert!((e.yaw_rad - truth.yaw_rad).abs() < 0.005, "{e:?}");
         assert!(r.rmse_m < 0.03, "{r:?}");
+    }
+
+    /// The nearest point within `max_sq` by scanning every point (ties: the lower index).
+    fn brute_nearest(points: &[[f64; 2]], q: [f64; 2], max_sq: f64) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for (i, p) in points.iter().enumerate() {
+            let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
+            let d = dx * dx + dy * dy;
+            if d <= max_sq && best.is_none_or(|(_, bd)| d < bd) {
+                best = Some((i, d));
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn grid_search_is_exact() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        // An aggregate-like outline with interior points and exact duplicates (ties), a line (a
+        // degenerate bounding box) and a single point.
+        let mut outline = outline();
+        outline.extend((0..200).map(|_| [rng.gen_range(-2.0..2.0), rng.gen_range(-0.8..0.8)]));
+        outline.extend_from_within(10..60);
+        let line: Vec<[f64; 2]> = (0..50).map(|i| [i as f64 * 0.1, 0.0]).collect();
+        // The outline in map coordinates (large values, coarse rounding).
+        let far = [456_789.0, 5_332_109.0];
+        let utm: Vec<[f64; 2]> = outline
+            .iter()
+            .map(|p| [p[0] + far[0], p[1] + far[1]])
+            .collect();
+        for (points, at) in [
+            (outline, [0.0, 0.0]),
+            (line, [0.0, 0.0]),
+            (vec![[1.0, 2.0]], [0.0, 0.0]),
+            (utm, far),
+        ] {
+            let target = BevTarget::new(points.clone());
+            let grid = target.grid.as_ref().unwrap();
+            for _ in 0..3000 {
+                let q = [
+                    at[0] + rng.gen_range(-4.0..7.0),
+                    at[1] + rng.gen_range(-3.0..3.0),
+                ];
+                for gate_m in [0.05, 0.25, 1.0, 100.0] {
+                    let max_sq = gate_m * gate_m;
+                    assert_eq!(
+                        grid.nearest_within(q, max_sq),
+                        brute_nearest(&points, q, max_sq),
+                        "{q:?} {gate_m}"
+                    );
+                }
+            }
+            // Target points queried exactly, and queries on cell corners.
+            for p in points.iter().take(40) {
+                assert_eq!(
+                    grid.nearest_within(*p, 0.01),
+                    brute_nearest(&points, *p, 0.01)
+                );
+            }
+            for i in -2..12 {
+                for j in -2..8 {
+                    let q = [
+                        grid.origin[0] + f64::from(i) * grid.cell_m,
+                        grid.origin[1] + f64::from(j) * grid.cell_m,
+                    ];
+                    assert_eq!(
+                        grid.nearest_within(q, 0.09),
+                        brute_nearest(&points, q, 0.09)
+                    );
+                }
+            }
+            assert_eq!(grid.nearest_within([f64::NAN, 0.0], 1.0), None);
+            assert_eq!(
+                grid.nearest_within([1e300, 0.0], f64::INFINITY),
+                brute_nearest(&points, [1e300, 0.0], f64::INFINITY)
+            );
+        }
+    }
+
+    #[test]
+    fn target_with_a_non_finite_point_uses_the_tree() {
+        let mut pts = outline();
+        pts.push([f64::NAN, 0.0]);
+        let target = BevTarget::new(pts);
+        assert!(target.grid.is_none());
+        let hit = target.nearest_within([2.26, 0.0], 0.01).unwrap();
+        assert!(
+            (hit.1[0] - 2.25).abs() < 1e-12 && hit.1[1].abs() < 0.03,
+            "{hit:?}"
+        );
+    }
+
+    #[test]
+    fn point_to_line_icp_aligns_too() {
+        let target = BevTarget::new(outline());
+        let truth = Pose2::new(0.2, -0.1, 0.05);
+        let source: Vec<[f64; 2]> = outline()
+            .iter()
+            .map(|p| truth.inverse().apply(*p))
+            .collect();
+        let params = IcpParams {
+            point_to_line: true,
+            ..IcpParams::default()
+        };
+        let r = icp_bev(&target, &source, Pose2::IDENTITY, &params);
+        assert!(r.converged, "{r:?}");
+        let e = r.target_from_source;
+        assert!(
+            (e.x_m - truth.x_m).abs() < 0.02 && (e.y_m - truth.y_m).abs() < 0.02,
+            "{e:?}"
+        );
+        assert!((e.yaw_rad - truth.yaw_rad).abs() < 0.005, "{e:?}");
     }
 
     #[test]

@@ -61,14 +61,14 @@ impl Instance {
             yaw,
         );
         let ground_z_m = f.centre[2] - 0.5 * f.height_m;
-        let object_from_site = site_from_object.inverse();
+        let object_from_site = site_from_object.inverse().mapper();
         let raw: Vec<[f32; 3]> = object
             .points
             .iter()
             .enumerate()
             .map(|(i, p)| {
                 let t = time_of(i);
-                let q = object_from_site.apply([
+                let q = object_from_site([
                     f64::from(p[0]) - velocity_mps[0] * t,
                     f64::from(p[1]) - velocity_mps[1] * t,
                 ]);
@@ -80,9 +80,10 @@ impl Instance {
             })
             .collect();
         let local = cap_points(&raw, params.voxel_m, params.max_aggregate_points);
+        let site_from_local = site_from_object.mapper();
         let bev_site = local
             .iter()
-            .map(|p| site_from_object.apply([f64::from(p[0]), f64::from(p[1])]))
+            .map(|p| site_from_local([f64::from(p[0]), f64::from(p[1])]))
             .collect();
         Self {
             site_from_object,
@@ -319,8 +320,9 @@ fn refine_tracklet(
     aligned[reference] = true;
     let mut agg: Vec<[f32; 3]> = instances[reference].1.local.clone();
     let add = |agg: &mut Vec<[f32; 3]>, inst: &Instance, ro: Pose2| {
+        let ro = ro.mapper();
         agg.extend(inst.local.iter().map(|p| {
-            let q = ro.apply([f64::from(p[0]), f64::from(p[1])]);
+            let q = ro([f64::from(p[0]), f64::from(p[1])]);
             [q[0] as f32, q[1] as f32, p[2]]
         }));
     };

@@ -2,11 +2,15 @@
 //! seen so far.
 //!
 //! Per confirmed track the refiner keeps a growing aggregate in the frame of the track's first
-//! refined instance, capped at `max_aggregate_points` (voxel side doubled until it fits). Each
-//! frame, the new instance is aligned to the aggregate by BEV ICP, added, the aggregate's box is
-//! refitted (the dimension so far), and the instance's pose is re-solved with it fixed. The cost
-//! per track and frame is bounded by the caps (ICP source points, aggregate points, pose points),
-//! and the box comes out in the same frame (no added latency).
+//! refined instance, capped at `online_max_aggregate_points` (a coarser voxel grid, then every
+//! k-th point, when the base voxels leave too many). Each frame, the new instance is aligned to the
+//! aggregate by BEV ICP and added, the aggregate's box (the dimension so far) is refitted every
+//! `online_refit_every` aligned instances, and the instance's pose is re-solved with the dimension
+//! fixed. The cost per track and frame is bounded by the caps (ICP source points, aggregate
+//! points, pose points), and the box comes out in the same frame (no added latency). Between
+//! refits a track's frame is mostly the ICP and the re-capping of its aggregate; a refit (the
+//! L-shape search over the aggregate) costs about twice as much again. Tracks are refined in
+//! parallel (rayon); the output is that of a sequential run.
 //!
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
@@ -21,6 +25,8 @@
 //!   (extrapolation) instead of an interpolation.
 
 use std::collections::BTreeMap;
+
+use rayon::prelude::*;
 
 use crate::discovery::DiscoveredObject;
 use crate::track::{TrackOutput, align_yaw, wrap_half_pi, wrap_pi};
@@ -81,6 +87,10 @@ impl OnlineRefiner {
     /// Refines one frame: `outputs` are the tracker's confirmed tracks of the frame, `objects` the
     /// frame's discovered objects their `detection` indices point into. Returns one box per output
     /// (coasting ones extrapolated), by track id. State of tracks no longer reported is dropped.
+    ///
+    /// Tracks are refined in parallel (rayon): each track's step reads only its own state and the
+    /// frame, and the results are collected and applied in track-id order, so the output is the
+    /// same as a sequential run's, whatever the number of threads.
     pub fn update(
         &mut self,
         stamp_ns: i64,
@@ -88,164 +98,193 @@ impl OnlineRefiner {
         objects: &[DiscoveredObject],
     ) -> Vec<RefinedBox> {
         let p = self.params;
-        let mut ids: Vec<u32> = outputs.iter().map(|o| o.id).collect();
-        ids.sort_unstable();
-        self.tracks.retain(|id, _| ids.binary_search(id).is_ok());
         let mut sorted: Vec<&TrackOutput> = outputs.iter().collect();
         sorted.sort_by_key(|o| o.id);
-        let mut out = Vec::with_capacity(sorted.len());
-        for o in sorted {
-            let resolved = o.heading_resolved;
-            let wrap = |y: f64| {
-                if resolved {
-                    wrap_pi(y)
-                } else {
-                    wrap_half_pi(y)
+        // Work items in track-id order: the outputs of one track (one, unless an id repeats: those
+        // are stepped in turn, in input order) with the track's state taken out of the map; what
+        // is left in `previous` is no longer reported and is dropped.
+        let mut previous = std::mem::take(&mut self.tracks);
+        let work: Vec<(&[&TrackOutput], Option<OnlineTrack>)> = sorted
+            .chunk_by(|a, b| a.id == b.id)
+            .map(|group| (group, group.first().and_then(|o| previous.remove(&o.id))))
+            .collect();
+        drop(previous);
+        let done: Vec<(u32, Option<OnlineTrack>, Vec<RefinedBox>)> = work
+            .into_par_iter()
+            .map(|(group, mut track)| {
+                let mut boxes = Vec::with_capacity(group.len());
+                for o in group {
+                    let (next, refined) = step_track(&p, stamp_ns, o, objects, track);
+                    track = next;
+                    boxes.extend(refined);
                 }
-            };
-            let velocity_mps = [o.velocity_mps[0], o.velocity_mps[1]];
-            let object = o.detection.and_then(|i| objects.get(i));
-            let Some(object) = object else {
-                // Coasting: the last refined pose moved by the velocity.
-                if let Some(track) = self.tracks.get(&o.id)
-                    && let Some((t0, pose, z)) = track.last
-                {
-                    let dt_s = (stamp_ns - t0) as f64 / NS_PER_S;
-                    let s = track.size_lwh_m;
-                    out.push(RefinedBox {
-                        stamp_ns,
-                        track_id: o.id,
-                        centre_m: [
-                            pose.x_m + velocity_mps[0] * dt_s,
-                            pose.y_m + velocity_mps[1] * dt_s,
-                            z,
-                        ],
-                        length_m: s[0],
-                        width_m: s[1],
-                        height_m: s[2],
-                        yaw_rad: wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad)),
-                        velocity_mps,
-                        score: o.score * p.interpolated_score_factor,
-                        num_points: 0,
-                        interpolated: true,
-                    });
-                }
-                continue;
-            };
-            let inst = Instance::new(object, o.bbox.yaw_rad, velocity_mps, &p);
-            let track = match self.tracks.entry(o.id) {
-                std::collections::btree_map::Entry::Vacant(v) => {
-                    let Some((agg_from_box, size)) = fit_aggregate(
-                        &inst.local,
-                        p.height_quantile,
-                        p.extent_quantile,
-                        p.edge_band_m,
-                    ) else {
-                        continue;
-                    };
-                    v.insert(OnlineTrack {
-                        target: BevTarget::new(bev_of(&inst.local)),
-                        aggregate: cap_points(
-                            &inst.local,
-                            p.voxel_m,
-                            p.online_max_aggregate_points,
-                        ),
-                        agg_from_box,
-                        size_lwh_m: size,
-                        hits: 0,
-                        aligned: 0,
-                        score_sum: 0.0,
-                        last: None,
-                        still: None,
-                    })
-                }
-                std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
-            };
-            track.hits += 1;
-            track.score_sum += inst.score;
-            let mut agg_from_object = Pose2::IDENTITY;
-            if track.hits == 1 {
-                track.aligned += 1;
-            } else if inst.length_m <= track.size_lwh_m[0] * p.max_instance_length_ratio {
-                let r = icp_bev(
-                    &track.target,
-                    &inst.local_bev(),
-                    Pose2::IDENTITY,
-                    &p.online_icp,
-                );
-                if r.converged {
-                    track.aligned += 1;
-                    agg_from_object = r.target_from_source;
-                    track.aggregate.extend(inst.local.iter().map(|q| {
-                        let a = agg_from_object.apply([f64::from(q[0]), f64::from(q[1])]);
-                        [a[0] as f32, a[1] as f32, q[2]]
-                    }));
-                    track.aggregate =
-                        cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
-                    // The target and the box follow the aggregate every few instances.
-                    if track.aligned.is_multiple_of(p.online_refit_every.max(1)) {
-                        track.target = BevTarget::new(bev_of(&track.aggregate));
-                        if let Some((agg_from_box, size)) = fit_aggregate(
-                            &track.aggregate,
-                            p.height_quantile,
-                            p.extent_quantile,
-                            p.edge_band_m,
-                        ) {
-                            track.agg_from_box = agg_from_box;
-                            track.size_lwh_m = size;
-                        }
-                    }
-                }
+                (group.first().map_or(0, |o| o.id), track, boxes)
+            })
+            .collect();
+        let mut out = Vec::with_capacity(outputs.len());
+        for (id, track, boxes) in done {
+            if let Some(track) = track {
+                self.tracks.insert(id, track);
             }
-            let size = track.size_lwh_m;
-            let mut pose = instance_box_pose(
-                &inst,
-                agg_from_object,
-                track.agg_from_box,
-                size,
-                p.resolve_pose,
-                &p.online_pose,
-            );
-            pose.yaw_rad = wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad));
-            let mut z = inst.ground_z_m + 0.5 * size[2];
-            let mut v = velocity_mps;
-            if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
-                let s = track.still.get_or_insert([0.0; 6]);
-                s[0] += pose.x_m;
-                s[1] += pose.y_m;
-                s[2] += (2.0 * pose.yaw_rad).sin();
-                s[3] += (2.0 * pose.yaw_rad).cos();
-                s[4] += z;
-                s[5] += 1.0;
-                let n = s[5];
-                let yaw = align_yaw(0.5 * s[2].atan2(s[3]), pose.yaw_rad);
-                pose = Pose2::new(s[0] / n, s[1] / n, wrap(yaw));
-                z = s[4] / n;
-                v = [0.0, 0.0];
-            } else {
-                track.still = None;
-            }
-            track.last = Some((stamp_ns, pose, z));
-            let score = tracklet_score(
-                track.score_sum / f64::from(track.hits),
-                o.hits,
-                f64::from(track.aligned) / f64::from(track.hits),
-                p.score_length_scale,
-            );
-            out.push(RefinedBox {
-                stamp_ns,
-                track_id: o.id,
-                centre_m: [pose.x_m, pose.y_m, z],
-                length_m: size[0],
-                width_m: size[1],
-                height_m: size[2],
-                yaw_rad: pose.yaw_rad,
-                velocity_mps: v,
-                score,
-                num_points: inst.num_points,
-                interpolated: false,
-            });
+            out.extend(boxes);
         }
         out
     }
+}
+
+/// One track's step of a frame: its next state (`None`: no state yet) and its box, if any.
+fn step_track(
+    p: &RefineParams,
+    stamp_ns: i64,
+    o: &TrackOutput,
+    objects: &[DiscoveredObject],
+    track: Option<OnlineTrack>,
+) -> (Option<OnlineTrack>, Option<RefinedBox>) {
+    let resolved = o.heading_resolved;
+    let wrap = |y: f64| {
+        if resolved {
+            wrap_pi(y)
+        } else {
+            wrap_half_pi(y)
+        }
+    };
+    let velocity_mps = [o.velocity_mps[0], o.velocity_mps[1]];
+    let object = o.detection.and_then(|i| objects.get(i));
+    let Some(object) = object else {
+        // Coasting: the last refined pose moved by the velocity.
+        let refined = track.as_ref().and_then(|track| {
+            let (t0, pose, z) = track.last?;
+            let dt_s = (stamp_ns - t0) as f64 / NS_PER_S;
+            let s = track.size_lwh_m;
+            Some(RefinedBox {
+                stamp_ns,
+                track_id: o.id,
+                centre_m: [
+                    pose.x_m + velocity_mps[0] * dt_s,
+                    pose.y_m + velocity_mps[1] * dt_s,
+                    z,
+                ],
+                length_m: s[0],
+                width_m: s[1],
+                height_m: s[2],
+                yaw_rad: wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad)),
+                velocity_mps,
+                score: o.score * p.interpolated_score_factor,
+                num_points: 0,
+                interpolated: true,
+            })
+        });
+        return (track, refined);
+    };
+    let inst = Instance::new(object, o.bbox.yaw_rad, velocity_mps, p);
+    let mut track = match track {
+        Some(track) => track,
+        None => {
+            let Some((agg_from_box, size)) = fit_aggregate(
+                &inst.local,
+                p.height_quantile,
+                p.extent_quantile,
+                p.edge_band_m,
+            ) else {
+                return (None, None);
+            };
+            OnlineTrack {
+                target: BevTarget::new(bev_of(&inst.local)),
+                aggregate: cap_points(&inst.local, p.voxel_m, p.online_max_aggregate_points),
+                agg_from_box,
+                size_lwh_m: size,
+                hits: 0,
+                aligned: 0,
+                score_sum: 0.0,
+                last: None,
+                still: None,
+            }
+        }
+    };
+    track.hits += 1;
+    track.score_sum += inst.score;
+    let mut agg_from_object = Pose2::IDENTITY;
+    if track.hits == 1 {
+        track.aligned += 1;
+    } else if inst.length_m <= track.size_lwh_m[0] * p.max_instance_length_ratio {
+        let r = icp_bev(
+            &track.target,
+            &inst.local_bev(),
+            Pose2::IDENTITY,
+            &p.online_icp,
+        );
+        if r.converged {
+            track.aligned += 1;
+            agg_from_object = r.target_from_source;
+            let map = agg_from_object.mapper();
+            track.aggregate.extend(inst.local.iter().map(|q| {
+                let a = map([f64::from(q[0]), f64::from(q[1])]);
+                [a[0] as f32, a[1] as f32, q[2]]
+            }));
+            track.aggregate =
+                cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
+            // The target and the box follow the aggregate every few instances.
+            if track.aligned.is_multiple_of(p.online_refit_every.max(1)) {
+                track.target = BevTarget::new(bev_of(&track.aggregate));
+                if let Some((agg_from_box, size)) = fit_aggregate(
+                    &track.aggregate,
+                    p.height_quantile,
+                    p.extent_quantile,
+                    p.edge_band_m,
+                ) {
+                    track.agg_from_box = agg_from_box;
+                    track.size_lwh_m = size;
+                }
+            }
+        }
+    }
+    let size = track.size_lwh_m;
+    let mut pose = instance_box_pose(
+        &inst,
+        agg_from_object,
+        track.agg_from_box,
+        size,
+        p.resolve_pose,
+        &p.online_pose,
+    );
+    pose.yaw_rad = wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad));
+    let mut z = inst.ground_z_m + 0.5 * size[2];
+    let mut v = velocity_mps;
+    if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
+        let s = track.still.get_or_insert([0.0; 6]);
+        s[0] += pose.x_m;
+        s[1] += pose.y_m;
+        s[2] += (2.0 * pose.yaw_rad).sin();
+        s[3] += (2.0 * pose.yaw_rad).cos();
+        s[4] += z;
+        s[5] += 1.0;
+        let n = s[5];
+        let yaw = align_yaw(0.5 * s[2].atan2(s[3]), pose.yaw_rad);
+        pose = Pose2::new(s[0] / n, s[1] / n, wrap(yaw));
+        z = s[4] / n;
+        v = [0.0, 0.0];
+    } else {
+        track.still = None;
+    }
+    track.last = Some((stamp_ns, pose, z));
+    let score = tracklet_score(
+        track.score_sum / f64::from(track.hits),
+        o.hits,
+        f64::from(track.aligned) / f64::from(track.hits),
+        p.score_length_scale,
+    );
+    let refined = RefinedBox {
+        stamp_ns,
+        track_id: o.id,
+        centre_m: [pose.x_m, pose.y_m, z],
+        length_m: size[0],
+        width_m: size[1],
+        height_m: size[2],
+        yaw_rad: pose.yaw_rad,
+        velocity_mps: v,
+        score,
+        num_points: inst.num_points,
+        interpolated: false,
+    };
+    (Some(track), Some(refined))
 }

@@ -86,10 +86,10 @@ pub fn fit_fixed_size_pose(
     let (a, b) = (0.5 * length_m, 0.5 * width_m);
     let mut pose = init;
     let eval = |pose: &Pose2| -> (f64, f64, usize) {
-        let inv = pose.inverse();
+        let inv = pose.inverse().mapper();
         let (mut cost, mut sq, mut n) = (0.0, 0.0, 0_usize);
         for p in &pts {
-            let q = inv.apply(*p);
+            let q = inv(*p);
             let (d, _) = rectangle_sdf(q[0], q[1], a, b);
             let r = d.abs();
             if r <= params.truncate_m {
@@ -106,15 +106,16 @@ pub fn fit_fixed_size_pose(
         }
         (cost, sq, n)
     };
-    let (mut cost, _, _) = eval(&pose);
+    // The cost, squared residual sum and inliers of `pose`.
+    let (mut cost, mut sq, mut n) = eval(&pose);
     let mut lambda = params.damping;
     for _ in 0..params.max_iterations {
-        let inv = pose.inverse();
+        let inv = pose.inverse().mapper();
         let (s, c) = pose.yaw_rad.sin_cos();
         let mut h = Matrix3::<f64>::zeros();
         let mut g = Vector3::<f64>::zeros();
         for p in &pts {
-            let q = inv.apply(*p);
+            let q = inv(*p);
             let (d, [gu, gv]) = rectangle_sdf(q[0], q[1], a, b);
             let r = d.abs();
             if r > params.truncate_m {
@@ -143,11 +144,11 @@ pub fn fit_fixed_size_pose(
                 pose.y_m + step[1],
                 pose.yaw_rad + step[2],
             );
-            let (cand_cost, _, _) = eval(&cand);
+            let (cand_cost, cand_sq, cand_n) = eval(&cand);
             if cand_cost < cost {
                 let small = step[0].hypot(step[1]) + 2.0 * step[2].abs() < 1e-4;
                 pose = cand;
-                cost = cand_cost;
+                (cost, sq, n) = (cand_cost, cand_sq, cand_n);
                 lambda = (lambda * 0.3).max(params.damping);
                 improved = !small;
                 break;
@@ -158,7 +159,6 @@ pub fn fit_fixed_size_pose(
             break;
         }
     }
-    let (_, sq, n) = eval(&pose);
     PoseFit {
         pose,
         rmse_m: if n > 0 {

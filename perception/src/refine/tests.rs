@@ -260,3 +260,97 @@ fn online_refiner_grows_a_bounded_aggregate_and_keeps_one_box_per_track() {
     online.update(frames.len() as i64 * FRAME_NS, &[], &[]);
     assert_eq!(online.num_tracks(), 0);
 }
+
+/// The tracker's output for `object` as track `id` (`detection: None` while coasting).
+fn output_of(id: u32, object: &DiscoveredObject, detection: Option<usize>) -> TrackOutput {
+    let o = &object.fitted;
+    TrackOutput {
+        id,
+        bbox: RotatedBox {
+            center_m: o.centre,
+            length_m: o.length_m,
+            width_m: o.width_m,
+            height_m: o.height_m,
+            yaw_rad: o.yaw,
+        },
+        velocity_mps: [3.0, 0.5, 0.0],
+        detection,
+        hits: 5,
+        age_frames: 5,
+        time_since_hit_s: 0.0,
+        score: 0.8,
+        heading_resolved: false,
+    }
+}
+
+#[test]
+fn online_refiner_is_deterministic_and_tracks_are_independent() {
+    // Six cars; tracks start at different frames, some frames coast, and the outputs come in
+    // no particular order.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 1);
+    let frames: Vec<FrameObjects> = (0..16)
+        .map(|k| {
+            let t = k as f64 * 0.1;
+            FrameObjects {
+                stamp_ns: k as i64 * FRAME_NS,
+                objects: (0..6)
+                    .map(|c| {
+                        let offset = if (k + c) % 2 == 0 { 0.12 } else { -0.08 };
+                        car(
+                            &mut rng,
+                            12.0 * c as f64 + 3.0 * t,
+                            -4.0 + 2.0 * c as f64 + 0.5 * t,
+                            0.2 * c as f64,
+                            offset,
+                        )
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    let outputs = |k: usize, only: Option<u32>| -> Vec<TrackOutput> {
+        let mut out: Vec<TrackOutput> = (0..6_u32)
+            .filter(|&c| k >= c as usize && only.is_none_or(|o| o == c))
+            .map(|c| {
+                let coasting = (k + c as usize) % 5 == 4;
+                let detection = (!coasting).then_some(c as usize);
+                output_of(10 + c, &frames[k].objects[c as usize], detection)
+            })
+            .collect();
+        out.reverse();
+        let turn = k % 3 % out.len().max(1);
+        out.rotate_left(turn);
+        out
+    };
+    let run = |only: Option<u32>| -> Vec<Vec<RefinedBox>> {
+        let mut online = OnlineRefiner::new(RefineParams::default()).unwrap();
+        frames
+            .iter()
+            .enumerate()
+            .map(|(k, f)| online.update(f.stamp_ns, &outputs(k, only), &f.objects))
+            .collect()
+    };
+    let in_pool = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| run(None))
+    };
+    let one = in_pool(1);
+    assert_eq!(one, in_pool(2));
+    assert_eq!(one, in_pool(4));
+    // Boxes come by track id, and each track's boxes are those it gets refined alone.
+    for boxes in &one {
+        assert!(boxes.windows(2).all(|w| w[0].track_id < w[1].track_id));
+    }
+    assert!(one.iter().any(|b| b.iter().any(|b| b.interpolated)));
+    for c in 0..6_u32 {
+        let alone = run(Some(c));
+        let mixed: Vec<Vec<RefinedBox>> = one
+            .iter()
+            .map(|b| b.iter().copied().filter(|b| b.track_id == 10 + c).collect())
+            .collect();
+        assert_eq!(alone, mixed, "track {}", 10 + c);
+    }
+}
