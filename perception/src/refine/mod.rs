@@ -95,6 +95,12 @@ pub struct RefineParams {
     /// An online track's box is refitted to its aggregate every this many aligned instances
     /// (1: every frame), >= 1.
     pub online_refit_every: u32,
+    /// Points of an online aggregate the L-shape heading search of a refit uses at most (every
+    /// k-th beyond; 0: all), 0 or >= 3; the extents use every point. Default 300: the search
+    /// dominates a refit's cost (50 tracks refitting in one frame, one thread: 29.9 ms with all
+    /// up to 800 points, 19.6 ms with 300), and on the crossing of `tests/refine_sim.rs` the
+    /// online row is the same to 0.001 but for NDS 0.712 -> 0.713 and AOE 0.576 -> 0.574.
+    pub online_heading_points: usize,
     /// Height of the box: this quantile of the aggregate's heights above the ground, 0..1.
     pub height_quantile: f64,
     /// Extents of the aggregate's box: these quantiles of the points' projections on its axes
@@ -144,6 +150,7 @@ impl Default for RefineParams {
             max_aggregate_points: 3000,
             online_max_aggregate_points: 800,
             online_refit_every: 3,
+            online_heading_points: 300,
             height_quantile: 1.0,
             extent_quantile: 0.01,
             edge_band_m: 0.1,
@@ -201,6 +208,9 @@ impl RefineParams {
         }
         if self.online_refit_every == 0 {
             return bad("online_refit_every", "must be at least 1");
+        }
+        if (1..3).contains(&self.online_heading_points) {
+            return bad("online_heading_points", "must be 0 (all) or at least 3");
         }
         if !(0.5..=1.0).contains(&self.height_quantile) {
             return bad("height_quantile", "must be in [0.5, 1]");

@@ -130,25 +130,35 @@ fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)>
 }
 
 /// The box fitted to an aggregate (object frame): `object_from_box` and `[l, w, h]`. The heading
-/// comes from the L-shape search; the extents along it are the `extent_quantile` and
-/// `1 - extent_quantile` quantiles of the projections (0: min and max), so a few stray points of
-/// a misaligned instance do not inflate the box.
+/// comes from the L-shape search, on every k-th point when there are more than `heading_points`
+/// (0: all); the extents along it are the `extent_quantile` and `1 - extent_quantile` quantiles
+/// of all the points' projections (0: min and max), so a few stray points of a misaligned
+/// instance do not inflate the box.
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     height_quantile: f64,
     extent_quantile: f64,
     edge_band_m: f64,
+    heading_points: usize,
 ) -> Option<(Pose2, [f64; 3])> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
-    let b = fit_l_shape(points, &idx, Some(0.0), &LShapeParams::default()).ok()?;
+    let search = stride_subsample(&idx, heading_points);
+    let b = fit_l_shape(points, &search, Some(0.0), &LShapeParams::default()).ok()?;
     let mut z: Vec<f64> = points.iter().map(|p| f64::from(p[2])).collect();
     let height = quantile(&mut z, height_quantile)?.max(0.1);
-    if extent_quantile <= 0.0 {
+    if extent_quantile <= 0.0 && search.len() == points.len() {
         return Some((
             Pose2::new(b.centre[0], b.centre[1], b.yaw),
             [b.length_m, b.width_m, height],
         ));
     }
+    // With the heading from a subset, the extents still come from every point (quantile 0: the
+    // minimum and maximum).
+    let (extent_quantile, edge_band_m) = if extent_quantile <= 0.0 {
+        (0.0, 0.0)
+    } else {
+        (extent_quantile, edge_band_m)
+    };
     let (s, c) = b.yaw.sin_cos();
     let mut along: Vec<f64> = Vec::with_capacity(points.len());
     let mut across: Vec<f64> = Vec::with_capacity(points.len());
@@ -392,6 +402,7 @@ fn refine_tracklet(
         params.height_quantile,
         params.extent_quantile,
         params.edge_band_m,
+        0,
     ) else {
         return Ok(None);
     };

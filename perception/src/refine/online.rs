@@ -9,8 +9,8 @@
 //! fixed. The cost per track and frame is bounded by the caps (ICP source points, aggregate
 //! points, pose points), and the box comes out in the same frame (no added latency). Between
 //! refits a track's frame is mostly the ICP and the re-capping of its aggregate; a refit (the
-//! L-shape search over the aggregate) costs about twice as much again. Tracks are refined in
-//! parallel (rayon); the output is that of a sequential run.
+//! L-shape search, on at most `online_heading_points` of the aggregate) costs about as much
+//! again. Tracks are refined in parallel (rayon); the output is that of a sequential run.
 //!
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
@@ -185,6 +185,7 @@ fn step_track(
                 p.height_quantile,
                 p.extent_quantile,
                 p.edge_band_m,
+                p.online_heading_points,
             ) else {
                 return (None, None);
             };
@@ -231,6 +232,7 @@ fn step_track(
                     p.height_quantile,
                     p.extent_quantile,
                     p.edge_band_m,
+                    p.online_heading_points,
                 ) {
                     track.agg_from_box = agg_from_box;
                     track.size_lwh_m = size;

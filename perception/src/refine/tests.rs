@@ -218,6 +218,37 @@ fn invalid_parameter_names_its_key() {
     };
     let e = OnlineRefiner::new(params).unwrap_err().to_string();
     assert!(e.contains("height_quantile"), "{e}");
+    let params = RefineParams {
+        online_heading_points: 2,
+        ..RefineParams::default()
+    };
+    let e = OnlineRefiner::new(params).unwrap_err().to_string();
+    assert!(e.contains("online_heading_points"), "{e}");
+}
+
+#[test]
+fn heading_search_on_a_subset_keeps_the_aggregate_box() {
+    // An aggregate of four instances of the car: the box from every point and from 150.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 2);
+    let mut agg = Vec::new();
+    for _ in 0..4 {
+        agg.extend(car(&mut rng, 0.0, 0.0, 0.0, 0.0).points);
+    }
+    for q in [0.01, 0.0] {
+        let (pose_all, size_all) = offline::fit_aggregate(&agg, 1.0, q, 0.1, 0).unwrap();
+        let (pose_sub, size_sub) = offline::fit_aggregate(&agg, 1.0, q, 0.1, 150).unwrap();
+        assert!(
+            (pose_all.yaw_rad - pose_sub.yaw_rad).abs() < 0.02,
+            "{pose_all:?} {pose_sub:?}"
+        );
+        for k in 0..3 {
+            assert!(
+                (size_all[k] - size_sub[k]).abs() < 0.03,
+                "{size_all:?} {size_sub:?}"
+            );
+        }
+        assert!((size_all[0] - 4.5).abs() < 0.05 && (size_all[1] - 1.8).abs() < 0.05);
+    }
 }
 
 #[test]
