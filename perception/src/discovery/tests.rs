@@ -152,24 +152,23 @@ fn same_input_gives_identical_output() {
     assert_eq!(run(), run());
 }
 
-#[test]
-fn a_semi_longer_than_any_rigid_vehicle_is_split_into_tractor_and_trailer() {
-    // Cab (2.3 m, 3.6 m tall), chassis behind it (2.7 m, 1.0 m tall), a 0.3 m gap, then a
-    // 14.2 m trailer: 19.5 m in all, longer than the filter's longest vehicle (19 m), so the
-    // split must come before the filter.
-    let yaw = 0.3_f32;
+/// A semi of `parts` `(start along its length, length, height)`, each 2.5 m wide, heading `yaw`
+/// from `origin`, seen in one frame: the sorted lengths of the objects discovered.
+fn semi_object_lengths(
+    origin: (f32, f32),
+    yaw: f32,
+    parts: &[(f32, f32, f32)],
+    seed: u64,
+) -> Vec<f64> {
     let (s, c) = yaw.sin_cos();
-    let along = |u: f32| (5.0 + u * c, -4.0 + u * s);
-    let part = |u0: f32, l: f32, h: f32| {
-        let (x, y) = along(u0 + 0.5 * l);
-        (x, y, l, 2.5, h, yaw)
-    };
-    let boxes = [
-        part(0.0, 2.3, 3.6),
-        part(2.3, 2.7, 1.0),
-        part(5.3, 14.2, 4.0),
-    ];
-    let mut rng = SEED ^ 11;
+    let boxes: Vec<_> = parts
+        .iter()
+        .map(|&(u0, l, h)| {
+            let u = u0 + 0.5 * l;
+            (origin.0 + u * c, origin.1 + u * s, l, 2.5, h, yaw)
+        })
+        .collect();
+    let mut rng = seed;
     let mut d = Discoverer::new(
         DiscoveryParams {
             window_frames: 1,
@@ -181,7 +180,21 @@ fn a_semi_longer_than_any_rigid_vehicle_is_split_into_tractor_and_trailer() {
     let (objs, _) = d.process(&frame(1, scene(&boxes, &mut rng)));
     let mut lengths: Vec<f64> = objs.iter().map(|o| o.fitted.length_m).collect();
     lengths.sort_by(f64::total_cmp);
-    assert_eq!(lengths.len(), 2, "{objs:#?}");
+    lengths
+}
+
+#[test]
+fn a_semi_longer_than_any_rigid_vehicle_is_split_into_tractor_and_trailer() {
+    // Cab (2.3 m, 3.6 m tall), chassis behind it (2.7 m, 1.0 m tall), a 0.3 m gap, then a
+    // 14.2 m trailer: 19.5 m in all, longer than the filter's longest vehicle (19 m), so the
+    // split must come before the filter.
+    let lengths = semi_object_lengths(
+        (5.0, -4.0),
+        0.3,
+        &[(0.0, 2.3, 3.6), (2.3, 2.7, 1.0), (5.3, 14.2, 4.0)],
+        SEED ^ 11,
+    );
+    assert_eq!(lengths.len(), 2, "{lengths:?}");
     assert!((lengths[0] - 5.0).abs() < 0.4, "tractor {lengths:?}");
     assert!((lengths[1] - 14.2).abs() < 0.4, "trailer {lengths:?}");
 }
@@ -256,30 +269,13 @@ fn a_cab_clustered_apart_from_its_chassis_is_rejoined_with_it() {
     // and the chassis goes with the trailer. The two boxes lie end to end, so their union is
     // re-cut at the foot of the trailer's front wall. (A cab shorter than the filter's shortest
     // vehicle, 2.5 m, is never accepted on its own and so cannot be rejoined: it is lost.)
-    let yaw = -0.7_f32;
-    let (s, c) = yaw.sin_cos();
-    let part = |u0: f32, l: f32, h: f32| {
-        let u = u0 + 0.5 * l;
-        (-8.0 + u * c, 6.0 + u * s, l, 2.5, h, yaw)
-    };
-    let boxes = [
-        part(0.0, 2.6, 3.6),
-        part(3.2, 2.1, 1.0),
-        part(5.6, 13.6, 4.0),
-    ];
-    let mut rng = SEED ^ 17;
-    let mut d = Discoverer::new(
-        DiscoveryParams {
-            window_frames: 1,
-            ..DiscoveryParams::default()
-        },
-        1,
-    )
-    .unwrap();
-    let (objs, _) = d.process(&frame(1, scene(&boxes, &mut rng)));
-    let mut lengths: Vec<f64> = objs.iter().map(|o| o.fitted.length_m).collect();
-    lengths.sort_by(f64::total_cmp);
-    assert_eq!(lengths.len(), 2, "{objs:#?}");
+    let lengths = semi_object_lengths(
+        (-8.0, 6.0),
+        -0.7,
+        &[(0.0, 2.6, 3.6), (3.2, 2.1, 1.0), (5.6, 13.6, 4.0)],
+        SEED ^ 17,
+    );
+    assert_eq!(lengths.len(), 2, "{lengths:?}");
     assert!((lengths[0] - 5.3).abs() < 0.4, "tractor {lengths:?}");
     assert!((lengths[1] - 13.6).abs() < 0.4, "trailer {lengths:?}");
 }

@@ -161,7 +161,18 @@ pub(super) fn fit_aggregate(
     } else {
         (extent_quantile, edge_band_m)
     };
-    let (s, c) = b.yaw.sin_cos();
+    let [along, across] = aggregate_faces(points, b.yaw, extent_quantile, edge_band_m)?;
+    Some(box_from_faces(b.yaw, along, across, height))
+}
+
+/// The faces of `points` along and across the heading `yaw` ([`face_positions`] on each axis).
+fn aggregate_faces(
+    points: &[[f32; 3]],
+    yaw: f64,
+    extent_quantile: f64,
+    edge_band_m: f64,
+) -> Option<[(f64, f64); 2]> {
+    let (s, c) = yaw.sin_cos();
     let mut along: Vec<f64> = Vec::with_capacity(points.len());
     let mut across: Vec<f64> = Vec::with_capacity(points.len());
     for p in points {
@@ -169,26 +180,39 @@ pub(super) fn fit_aggregate(
         along.push(c * x + s * y);
         across.push(-s * x + c * y);
     }
-    let (lo1, hi1) = face_positions(&mut along, extent_quantile, edge_band_m)?;
-    let (lo2, hi2) = face_positions(&mut across, extent_quantile, edge_band_m)?;
+    Some([
+        face_positions(&mut along, extent_quantile, edge_band_m)?,
+        face_positions(&mut across, extent_quantile, edge_band_m)?,
+    ])
+}
+
+/// The box between the faces `(lo, hi)` along and across the heading `yaw`, its length the longer
+/// extent (the heading turns by pi/2 when the across extent is longer).
+fn box_from_faces(
+    yaw: f64,
+    (lo1, hi1): (f64, f64),
+    (lo2, hi2): (f64, f64),
+    height_m: f64,
+) -> (Pose2, [f64; 3]) {
+    let (s, c) = yaw.sin_cos();
     let (m1, m2) = (0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2));
     let centre = [c * m1 - s * m2, s * m1 + c * m2];
     let (e1, e2) = (hi1 - lo1, hi2 - lo2);
     let (length, width, yaw) = if e1 >= e2 {
-        (e1, e2, b.yaw)
+        (e1, e2, yaw)
     } else {
-        (e2, e1, wrap_half_pi(b.yaw + std::f64::consts::FRAC_PI_2))
+        (e2, e1, wrap_half_pi(yaw + std::f64::consts::FRAC_PI_2))
     };
-    Some((
+    (
         Pose2::new(centre[0], centre[1], yaw),
-        [length.max(0.1), width.max(0.1), height],
-    ))
+        [length.max(0.1), width.max(0.1), height_m],
+    )
 }
 
 /// The box of an aligned tracklet (object frame of the reference): `ref_from_box` and
 /// `[l, w, h]`. The heading comes from the L-shape search on the aggregate; the height is the
-/// aggregate's `height_quantile`, at most the median instance's top. Each end face (along the length) is the more outlying of two estimates: the
-/// aggregate's face ([`face_positions`] with `extent_quantile`, `edge_band_m`) and the
+/// aggregate's `height_quantile`, at most the median instance's top. Each end face (along the
+/// length) is the more outlying of two estimates: the aggregate's face ([`face_positions`] with `extent_quantile`, `edge_band_m`) and the
 /// `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
 /// for the far face). The aggregate's quantile moves inwards over an end face that few points
 /// sample, and most of all when many instances repeat one view (a parked car); the instances'
@@ -228,28 +252,9 @@ pub(super) fn fit_to_instances(
         quantile(&mut lo1, face_quantile)?,
         quantile(&mut hi1, 1.0 - face_quantile)?,
     );
-    let mut along: Vec<f64> = Vec::with_capacity(agg.len());
-    let mut across: Vec<f64> = Vec::with_capacity(agg.len());
-    for p in agg {
-        let (x, y) = (f64::from(p[0]), f64::from(p[1]));
-        along.push(c * x + s * y);
-        across.push(-s * x + c * y);
-    }
-    let (alo1, ahi1) = face_positions(&mut along, extent_quantile, edge_band_m)?;
-    let (lo2, hi2) = face_positions(&mut across, extent_quantile, edge_band_m)?;
-    let (lo1, hi1) = (alo1.min(ilo1), ahi1.max(ihi1));
-    let (m1, m2) = (0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2));
-    let centre = [c * m1 - s * m2, s * m1 + c * m2];
-    let (e1, e2) = (hi1 - lo1, hi2 - lo2);
-    let (length, width, yaw) = if e1 >= e2 {
-        (e1, e2, b.yaw)
-    } else {
-        (e2, e1, wrap_half_pi(b.yaw + std::f64::consts::FRAC_PI_2))
-    };
-    Some((
-        Pose2::new(centre[0], centre[1], yaw),
-        [length.max(0.1), width.max(0.1), height],
-    ))
+    let [(alo1, ahi1), across] = aggregate_faces(agg, b.yaw, extent_quantile, edge_band_m)?;
+    let along = (alo1.min(ilo1), ahi1.max(ihi1));
+    Some(box_from_faces(b.yaw, along, across, height))
 }
 
 /// The pose of the fixed-size box of an instance: propagated `site_from_object * object_from_ref
