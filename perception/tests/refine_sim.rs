@@ -70,13 +70,15 @@ fn mot(gt: &DetectionFile, pred: &DetectionFile) -> MotResult {
 
 fn row(name: &str, r: &EvalResult) -> String {
     format!(
-        "{name:<26} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3} {:>6}",
+        "{name:<26} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3} {:>6}",
         r.map,
         r.nds,
+        r.nds_no_attr,
         r.ate_m,
         r.ase,
         r.aoe_rad,
         r.ave_mps,
+        r.aae,
         r.recall_bev_iou03,
         r.precision_bev_iou03,
         r.n_pred
@@ -114,8 +116,19 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     let mot_offline = mot(&gt, &res.offline);
 
     println!(
-        "\n{:<26} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>6}",
-        "labels", "mAP", "NDS", "ATE", "ASE", "AOE", "AVE", "R@BEV.3", "P@BEV.3", "n_pred"
+        "\n{:<26} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>6}",
+        "labels",
+        "mAP",
+        "NDS",
+        "NDS-a",
+        "ATE",
+        "ASE",
+        "AOE",
+        "AVE",
+        "AAE",
+        "R@BEV.3",
+        "P@BEV.3",
+        "n_pred"
     );
     println!("{}", row("discovery alone", &disc));
     println!("{}", row("tracker boxes", &tracked));
@@ -169,8 +182,10 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
     let rel = |new: f64, old: f64| (new - old) / old;
     println!(
-        "offline vs discovery: NDS {:+.1}%, ATE {:+.1}%, ASE {:+.1}%, AOE {:+.1}%, mAP {:+.1}%",
+        "offline vs discovery: NDS {:+.1}% (without the attribute term {:+.1}%), ATE {:+.1}%, \
+         ASE {:+.1}%, AOE {:+.1}%, mAP {:+.1}%",
         100.0 * rel(offline.nds, disc.nds),
+        100.0 * rel(offline.nds_no_attr, disc.nds_no_attr),
         100.0 * rel(offline.ate_m, disc.ate_m),
         100.0 * rel(offline.ase, disc.ase),
         100.0 * rel(offline.aoe_rad, disc.aoe_rad),
@@ -178,34 +193,41 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
 
     // What offline refinement achieves against discovery alone (the issue's targets are NDS
-    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). With deskewed instances, faces from
-    // the instances' own extremes, the 0.99 height quantile, and discovery that reassembles
-    // vehicles clustered in pieces: NDS +27.8 %, ATE -49.1 %, ASE -22.7 %, AOE -90.6 %,
-    // mAP -0.04 points. The asserts sit a little inside those figures, so a regression shows.
+    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). Measured: NDS +47.6 % (+32.6 %
+    // without the attribute term: discovery carries no attributes, the refined labels
+    // moving / stopped / parked), ATE -61.0 %, ASE -22.5 %, AOE -99.4 %, mAP +1.8 points, AVE
+    // 1.744 -> 0.080 m/s. The asserts sit a little inside those figures, so a regression shows.
     assert!(
-        offline.nds > disc.nds * 1.25,
+        offline.nds > disc.nds * 1.40,
         "NDS {} vs {}",
         offline.nds,
         disc.nds
     );
+    assert!(
+        offline.nds_no_attr > disc.nds_no_attr * 1.28,
+        "NDS without attributes {} vs {}",
+        offline.nds_no_attr,
+        disc.nds_no_attr
+    );
+    assert!(offline.aae < 0.12, "AAE {}", offline.aae);
     assert!(
         offline.aoe_rad < disc.aoe_rad * 0.10,
         "AOE {}",
         offline.aoe_rad
     );
     assert!(
-        offline.ave_mps < disc.ave_mps * 0.2,
+        offline.ave_mps < disc.ave_mps * 0.08,
         "AVE {}",
         offline.ave_mps
     );
     assert!(
-        offline.map > disc.map - 0.005,
+        offline.map > disc.map + 0.01,
         "mAP {} vs {}",
         offline.map,
         disc.map
     );
     assert!(
-        offline.ate_m < disc.ate_m * 0.62,
+        offline.ate_m < disc.ate_m * 0.45,
         "ATE {} vs {}",
         offline.ate_m,
         disc.ate_m

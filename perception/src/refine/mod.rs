@@ -47,8 +47,8 @@ use crate::track::TrackError;
 pub enum VelocitySource {
     /// The tracker's Kalman velocity of the frame.
     Kalman,
-    /// A line fitted to the refined centres of the matched instances within `half_window`
-    /// frames on each side (centred differences with smoothing).
+    /// A robust (Theil-Sen) line through the refined centres of the matched instances within
+    /// `half_window` frames on each side (centred differences with smoothing).
     Centred {
         /// Frames on each side, >= 1.
         half_window: usize,
@@ -120,13 +120,21 @@ pub struct RefineParams {
     /// online refinement always uses). Default 0.5 (the median instance; on the 10 s crossing
     /// offline ATE 0.122 -> 0.098 m and ASE 0.067 -> 0.051; 0.3 / 0.4 gave ASE 0.055 / 0.053).
     pub instance_face_quantile: Option<f64>,
-    /// Offline velocity source.
+    /// Offline velocity source. Default: the Theil-Sen line over 5 frames each side (10 s of the
+    /// default crossing, `stationary_speed_mps` 0.5: a least-squares line over 3 frames gave AVE
+    /// 0.159, Theil-Sen over 3 / 5 frames 0.129 / 0.098).
     pub velocity: VelocitySource,
+    /// Offline, with `VelocitySource::Centred`: a refined centre farther than this from the
+    /// robust line through its neighbours' centres is moved onto the line, metres; `None`: never.
+    /// The ICP can slide a partly seen instance along its object by a metre or more.
+    pub trajectory_outlier_m: Option<f64>,
     /// Frames faster than this (refined-centre velocity) take their heading from the motion, m/s.
     pub heading_min_speed_mps: f64,
     /// ... when they are part of a run of at least this many such frames (offline), >= 1.
     pub heading_min_moving_frames: usize,
-    /// Frames slower than this are stationary; a run of stationary frames gets one pose, m/s.
+    /// Frames slower than this are stationary (a run of them gets one pose) and their labels
+    /// `vehicle.stopped` or `vehicle.parked`, m/s. Default 0.3 (the robust velocity allows it: on
+    /// the 10 s crossing 0.5 / 0.3 / 0.2 gave NDS 93.5 / 94.3 / 94.5 and AVE 0.098 / 0.081 / 0.075).
     pub stationary_speed_mps: f64,
     /// Shortest stationary run given one pose, frames.
     pub min_stationary_frames: usize,
@@ -166,10 +174,11 @@ impl Default for RefineParams {
             extent_quantile: 0.01,
             edge_band_m: 0.1,
             instance_face_quantile: Some(0.5),
-            velocity: VelocitySource::Centred { half_window: 3 },
+            velocity: VelocitySource::Centred { half_window: 5 },
+            trajectory_outlier_m: Some(0.3),
             heading_min_speed_mps: 1.5,
             heading_min_moving_frames: 5,
-            stationary_speed_mps: 0.5,
+            stationary_speed_mps: 0.3,
             min_stationary_frames: 3,
             fill_coasting: true,
             interpolated_score_factor: 0.8,
@@ -248,6 +257,11 @@ impl RefineParams {
         if !(self.heading_min_speed_mps.is_finite() && self.heading_min_speed_mps >= 0.0) {
             return bad("heading_min_speed_mps", "must be finite and non-negative");
         }
+        if let Some(m) = self.trajectory_outlier_m
+            && !(m.is_finite() && m > 0.0)
+        {
+            return bad("trajectory_outlier_m", "must be finite and positive");
+        }
         if !(self.stationary_speed_mps.is_finite() && self.stationary_speed_mps >= 0.0) {
             return bad("stationary_speed_mps", "must be finite and non-negative");
         }
@@ -270,6 +284,43 @@ pub struct FrameObjects {
     pub objects: Vec<DiscoveredObject>,
 }
 
+/// A vehicle's motion state in one frame, as the nuScenes attributes name it.
+///
+/// `Moving` at `RefineParams::stationary_speed_mps` or faster; slower, `Stopped` when the object
+/// has moved in a sustained way (`heading_min_moving_frames` consecutive frames at that speed or
+/// faster: offline anywhere in the tracklet, online so far), else `Parked`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MotionState {
+    /// `vehicle.moving`.
+    Moving,
+    /// `vehicle.stopped`: stationary now, but it has moved (a queue at a red light).
+    Stopped,
+    /// `vehicle.parked`: never seen moving.
+    Parked,
+}
+
+impl MotionState {
+    /// The state of a box with speed `speed_mps` on an object that `has_moved` (see the type).
+    pub fn classify(speed_mps: f64, has_moved: bool, stationary_speed_mps: f64) -> Self {
+        if speed_mps >= stationary_speed_mps {
+            MotionState::Moving
+        } else if has_moved {
+            MotionState::Stopped
+        } else {
+            MotionState::Parked
+        }
+    }
+
+    /// The nuScenes attribute: `vehicle.moving`, `vehicle.stopped` or `vehicle.parked`.
+    pub fn attribute_name(self) -> &'static str {
+        match self {
+            MotionState::Moving => "vehicle.moving",
+            MotionState::Stopped => "vehicle.stopped",
+            MotionState::Parked => "vehicle.parked",
+        }
+    }
+}
+
 /// One refined box (a label).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefinedBox {
@@ -285,7 +336,8 @@ pub struct RefinedBox {
     pub width_m: f64,
     /// Vertical extent, metres.
     pub height_m: f64,
-    /// Heading, radians: in `(-pi, pi]` along the motion once resolved, else modulo pi.
+    /// Heading, radians, in `(-pi, pi]`: along the motion once resolved from it, else only known
+    /// modulo pi (kept in one direction over the track, which may be the reverse one).
     pub yaw_rad: f64,
     /// Velocity `[vx, vy]`, m/s.
     pub velocity_mps: [f64; 2],
@@ -295,10 +347,12 @@ pub struct RefinedBox {
     pub num_points: u32,
     /// True when the frame had no detection and the box was interpolated.
     pub interpolated: bool,
+    /// Moving, stopped or parked (the label's nuScenes attribute).
+    pub motion: MotionState,
 }
 
 impl RefinedBox {
-    /// The nuScenes detection box of this label (`car`, no attribute, with track id).
+    /// The nuScenes detection box of this label (`car`, its motion attribute, with track id).
     pub fn detection_box(&self) -> DetectionBox {
         DetectionBox {
             sample_token: DetectionFile::token(self.stamp_ns),
@@ -308,7 +362,7 @@ impl RefinedBox {
             velocity: self.velocity_mps,
             detection_name: VEHICLE.to_string(),
             detection_score: self.score,
-            attribute_name: String::new(),
+            attribute_name: self.motion.attribute_name().to_string(),
             track_id: Some(self.track_id.to_string()),
             num_pts: None,
         }

@@ -8,8 +8,8 @@ use super::geom::{Pose2, cap_points, quantile, stride_subsample};
 use super::icp::{BevTarget, icp_bev};
 use super::pose::fit_fixed_size_pose;
 use super::{
-    AlignTarget, FrameObjects, RefineError, RefineParams, RefinedBox, RefinedTrack, VelocitySource,
-    tracklet_score,
+    AlignTarget, FrameObjects, MotionState, RefineError, RefineParams, RefinedBox, RefinedTrack,
+    VelocitySource, tracklet_score,
 };
 
 /// Nanoseconds per second.
@@ -298,20 +298,71 @@ pub(super) fn bev_of(points: &[[f32; 3]]) -> Vec<[f64; 2]> {
         .collect()
 }
 
-/// Slope of `values` over `t_s` (least-squares line); `None` without two distinct times.
-fn slope(t_s: &[f64], values: &[f64]) -> Option<f64> {
-    let n = t_s.len() as f64;
-    if t_s.len() < 2 {
+/// The robust line through a frame's neighbouring refined centres, at the frame's stamp.
+#[derive(Debug, Clone, Copy)]
+struct LocalLine {
+    velocity_mps: [f64; 2],
+    centre_m: [f64; 2],
+    /// Centres it was fitted to.
+    support: usize,
+}
+
+/// Per slot: whether it is part of a run of at least `min_frames` consecutive slots at
+/// `min_speed_mps` or faster.
+fn sustained_runs(slots: &[Slot], min_speed_mps: f64, min_frames: usize) -> Vec<bool> {
+    let fast: Vec<bool> = slots
+        .iter()
+        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) >= min_speed_mps)
+        .collect();
+    let mut sustained = vec![false; slots.len()];
+    let mut k = 0;
+    while k < fast.len() {
+        let start = k;
+        while k < fast.len() && fast[k] {
+            k += 1;
+        }
+        if k - start >= min_frames {
+            sustained[start..k].fill(true);
+        }
+        k = k.max(start + 1);
+    }
+    sustained
+}
+
+/// The Theil-Sen line of `values` over `t_s`: the median of the pairwise slopes, and the median
+/// of the values moved along that slope to `t0_s`. Robust to about 29 % outliers (a pose
+/// re-solved at the wrong end of a partly seen object); `None` without two distinct times.
+fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
+    let mut slopes = Vec::with_capacity(t_s.len() * t_s.len().saturating_sub(1) / 2);
+    for i in 0..t_s.len() {
+        for j in i + 1..t_s.len() {
+            let dt = t_s[j] - t_s[i];
+            if dt.abs() > 1e-9 {
+                slopes.push((values[j] - values[i]) / dt);
+            }
+        }
+    }
+    let slope = median(&mut slopes)?;
+    let mut at_t0: Vec<f64> = t_s
+        .iter()
+        .zip(values)
+        .map(|(t, v)| v - slope * (t - t0_s))
+        .collect();
+    Some((slope, median(&mut at_t0)?))
+}
+
+/// The median (the mean of the middle two for an even count); `None` when empty.
+fn median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
         return None;
     }
-    let tm = t_s.iter().sum::<f64>() / n;
-    let vm = values.iter().sum::<f64>() / n;
-    let (mut num, mut den) = (0.0, 0.0);
-    for (t, v) in t_s.iter().zip(values) {
-        num += (t - tm) * (v - vm);
-        den += (t - tm) * (t - tm);
-    }
-    (den > 1e-12).then(|| num / den)
+    values.sort_unstable_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
 }
 
 /// Looks up a frame by stamp in frames sorted by stamp.
@@ -537,23 +588,51 @@ fn refine_tracklet(
         slots[*k].num_points = inst.num_points;
     }
 
-    // 5. Velocity from the refined centres.
+    // 5. Velocity from the refined centres: a robust line through each frame's neighbours. A
+    // centre far off that line (ICP slid a partly seen instance along the object) moves onto it.
     if let VelocitySource::Centred { half_window } = params.velocity {
-        let matched: Vec<(usize, Pose2, i64)> = slots
+        let matched: Vec<(usize, Pose2, f64)> = slots
             .iter()
             .enumerate()
-            .filter_map(|(k, s)| s.pose.map(|p| (k, p, s.stamp_ns)))
+            .filter_map(|(k, s)| s.pose.map(|p| (k, p, s.stamp_ns as f64 / NS_PER_S)))
             .collect();
-        for (k, slot) in slots.iter_mut().enumerate() {
-            let near: Vec<&(usize, Pose2, i64)> = matched
-                .iter()
-                .filter(|m| m.0.abs_diff(k) <= half_window)
-                .collect();
-            let ts: Vec<f64> = near.iter().map(|m| m.2 as f64 / NS_PER_S).collect();
-            let xs: Vec<f64> = near.iter().map(|m| m.1.x_m).collect();
-            let ys: Vec<f64> = near.iter().map(|m| m.1.y_m).collect();
-            if let (Some(vx), Some(vy)) = (slope(&ts, &xs), slope(&ts, &ys)) {
-                slot.velocity_mps = [vx, vy];
+        let lines: Vec<Option<LocalLine>> = slots
+            .iter()
+            .enumerate()
+            .map(|(k, slot)| {
+                let near: Vec<&(usize, Pose2, f64)> = matched
+                    .iter()
+                    .filter(|m| m.0.abs_diff(k) <= half_window)
+                    .collect();
+                let ts: Vec<f64> = near.iter().map(|m| m.2).collect();
+                let xs: Vec<f64> = near.iter().map(|m| m.1.x_m).collect();
+                let ys: Vec<f64> = near.iter().map(|m| m.1.y_m).collect();
+                let t0 = slot.stamp_ns as f64 / NS_PER_S;
+                let (vx, cx) = theil_sen(&ts, &xs, t0)?;
+                let (vy, cy) = theil_sen(&ts, &ys, t0)?;
+                Some(LocalLine {
+                    velocity_mps: [vx, vy],
+                    centre_m: [cx, cy],
+                    support: near.len(),
+                })
+            })
+            .collect();
+        for (slot, line) in slots.iter_mut().zip(lines) {
+            let Some(LocalLine {
+                velocity_mps,
+                centre_m: centre,
+                support,
+            }) = line
+            else {
+                continue;
+            };
+            slot.velocity_mps = velocity_mps;
+            if let (Some(max_m), Some(pose)) = (params.trajectory_outlier_m, slot.pose.as_mut())
+                && support >= half_window + 2
+                && (pose.x_m - centre[0]).hypot(pose.y_m - centre[1]) > max_m
+            {
+                pose.x_m = centre[0];
+                pose.y_m = centre[1];
             }
         }
     }
@@ -561,29 +640,28 @@ fn refine_tracklet(
     // 6. Heading: along the motion where the object moves, carried to its slow frames.
     // Only sustained motion counts: a parked car whose re-solved poses jump while something
     // passes in front of it gets a few fast frames, which must not turn it around.
-    let fast: Vec<bool> = slots
-        .iter()
-        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) >= params.heading_min_speed_mps)
-        .collect();
-    let mut sustained = vec![false; slots.len()];
-    let mut k = 0;
-    while k < fast.len() {
-        let start = k;
-        while k < fast.len() && fast[k] {
-            k += 1;
-        }
-        if k - start >= params.heading_min_moving_frames {
-            sustained[start..k].fill(true);
-        }
-        k = k.max(start + 1);
-    }
+    let sustained = sustained_runs(
+        &slots,
+        params.heading_min_speed_mps,
+        params.heading_min_moving_frames,
+    );
+    // Whether the object ever moves (a stopped, not a parked, vehicle when it stands).
+    let has_moved = sustained_runs(
+        &slots,
+        params.stationary_speed_mps,
+        params.heading_min_moving_frames,
+    )
+    .contains(&true);
     let moving: Vec<(usize, f64)> = slots
         .iter()
         .enumerate()
         .filter(|(k, _)| sustained[*k])
         .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
         .collect();
-    let resolved = !moving.is_empty();
+    // Unresolved (no sustained motion): the heading is only known modulo pi; each frame follows the one before, so
+    // the direction is at least the same all along the tracklet (a yaw near +-pi/2 wrapped into
+    // (-pi/2, pi/2] would flip between frames).
+    let mut previous_yaw: Option<f64> = None;
     for (k, slot) in slots.iter_mut().enumerate() {
         let Some(pose) = slot.pose.as_mut() else {
             continue;
@@ -592,13 +670,10 @@ fn refine_tracklet(
             .iter()
             .min_by_key(|m| m.0.abs_diff(k))
             .map(|m| m.1)
-            .unwrap_or(t.entries[k].bbox.yaw_rad);
-        pose.yaw_rad = align_yaw(pose.yaw_rad, reference_yaw);
-        pose.yaw_rad = if resolved {
-            wrap_pi(pose.yaw_rad)
-        } else {
-            wrap_half_pi(pose.yaw_rad)
-        };
+            .or(previous_yaw)
+            .unwrap_or(pose.yaw_rad);
+        pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, reference_yaw));
+        previous_yaw = Some(pose.yaw_rad);
     }
 
     // 7. Stationary stretches: one pose each.
@@ -656,11 +731,7 @@ fn refine_tracklet(
                 pose.yaw_rad = align_yaw(pose.yaw_rad, mean_yaw);
             }
         }
-        if resolved {
-            pose.yaw_rad = wrap_pi(pose.yaw_rad);
-        } else {
-            pose.yaw_rad = wrap_half_pi(pose.yaw_rad);
-        }
+        pose.yaw_rad = wrap_pi(pose.yaw_rad);
         for e in run {
             if slots[e].pose.is_some() {
                 slots[e].pose = Some(pose);
@@ -689,12 +760,7 @@ fn refine_tracklet(
                     0.5
                 };
                 let dyaw = wrap_pi(pb.yaw_rad - pa.yaw_rad);
-                let mut yaw = pa.yaw_rad + w * dyaw;
-                yaw = if resolved {
-                    wrap_pi(yaw)
-                } else {
-                    wrap_half_pi(yaw)
-                };
+                let yaw = wrap_pi(pa.yaw_rad + w * dyaw);
                 slot.pose = Some(Pose2::new(
                     pa.x_m + w * (pb.x_m - pa.x_m),
                     pa.y_m + w * (pb.y_m - pa.y_m),
@@ -738,6 +804,11 @@ fn refine_tracklet(
                 },
                 num_points: s.num_points,
                 interpolated: s.interpolated,
+                motion: MotionState::classify(
+                    s.velocity_mps[0].hypot(s.velocity_mps[1]),
+                    has_moved,
+                    params.stationary_speed_mps,
+                ),
             })
         })
         .collect();

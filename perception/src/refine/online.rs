@@ -17,7 +17,11 @@
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
 //! - the velocity is the tracker's Kalman velocity (causal), not centred differences;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
-//!   a track may still be modulo pi;
+//!   a track may still be modulo pi (each then follows the track's last box, so the direction
+//!   does not flip between frames);
+//! - the velocity is not smoothed over later frames, and a stationary object is `vehicle.stopped`
+//!   only once it has been seen moving: a car that has waited at a red light since its track
+//!   began is `vehicle.parked` until it drives off;
 //! - a stationary object's box is the running mean of its poses since it stopped (stable, but it
 //!   moves slightly while the mean settles), not one pose for the whole stretch;
 //! - the first `min_hits - 1` frames of a track (before the tracker confirms it) get no box, and no
@@ -29,12 +33,12 @@ use std::collections::BTreeMap;
 use rayon::prelude::*;
 
 use crate::discovery::DiscoveredObject;
-use crate::track::{TrackOutput, align_yaw, wrap_half_pi, wrap_pi};
+use crate::track::{TrackOutput, align_yaw, wrap_pi};
 
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{Instance, bev_of, fit_aggregate, instance_box_pose};
-use super::{RefineError, RefineParams, RefinedBox, tracklet_score};
+use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
 /// Nanoseconds per second.
 const NS_PER_S: f64 = 1e9;
@@ -51,6 +55,11 @@ struct OnlineTrack {
     last: Option<(i64, Pose2, f64)>,
     /// Running sums over the current stationary run: x, y, sin 2yaw, cos 2yaw, z, count.
     still: Option<[f64; 6]>,
+    /// Consecutive matched frames at `stationary_speed_mps` or faster (Kalman velocity).
+    fast_run: usize,
+    /// Whether a run of `heading_min_moving_frames` fast frames has been seen (see
+    /// [`MotionState`]).
+    moved: bool,
 }
 
 /// The causal refiner; feed it the tracker's outputs and the frame's objects every frame.
@@ -140,13 +149,13 @@ fn step_track(
     objects: &[DiscoveredObject],
     track: Option<OnlineTrack>,
 ) -> (Option<OnlineTrack>, Option<RefinedBox>) {
+    // The heading follows the tracker's once it is resolved from motion; before, each frame
+    // follows the track's last box (the tracker's yaw is then modulo pi in (-pi/2, pi/2], and
+    // near +-pi/2 it would flip the box between frames).
     let resolved = o.heading_resolved;
-    let wrap = |y: f64| {
-        if resolved {
-            wrap_pi(y)
-        } else {
-            wrap_half_pi(y)
-        }
+    let heading = |last_yaw: Option<f64>| match last_yaw {
+        Some(y) if !resolved => y,
+        _ => o.bbox.yaw_rad,
     };
     let velocity_mps = [o.velocity_mps[0], o.velocity_mps[1]];
     let object = o.detection.and_then(|i| objects.get(i));
@@ -167,11 +176,16 @@ fn step_track(
                 length_m: s[0],
                 width_m: s[1],
                 height_m: s[2],
-                yaw_rad: wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad)),
+                yaw_rad: wrap_pi(align_yaw(pose.yaw_rad, heading(Some(pose.yaw_rad)))),
                 velocity_mps,
                 score: o.score * p.interpolated_score_factor,
                 num_points: 0,
                 interpolated: true,
+                motion: MotionState::classify(
+                    velocity_mps[0].hypot(velocity_mps[1]),
+                    track.moved,
+                    p.stationary_speed_mps,
+                ),
             })
         });
         return (track, refined);
@@ -199,11 +213,19 @@ fn step_track(
                 score_sum: 0.0,
                 last: None,
                 still: None,
+                fast_run: 0,
+                moved: false,
             }
         }
     };
     track.hits += 1;
     track.score_sum += inst.score;
+    if velocity_mps[0].hypot(velocity_mps[1]) >= p.stationary_speed_mps {
+        track.fast_run += 1;
+        track.moved |= track.fast_run >= p.heading_min_moving_frames;
+    } else {
+        track.fast_run = 0;
+    }
     let mut agg_from_object = Pose2::IDENTITY;
     if track.hits == 1 {
         track.aligned += 1;
@@ -249,7 +271,8 @@ fn step_track(
         p.resolve_pose,
         &p.online_pose,
     );
-    pose.yaw_rad = wrap(align_yaw(pose.yaw_rad, o.bbox.yaw_rad));
+    let last_yaw = track.last.map(|(_, last, _)| last.yaw_rad);
+    pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, heading(last_yaw)));
     let mut z = inst.ground_z_m + 0.5 * size[2];
     let mut v = velocity_mps;
     if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
@@ -262,7 +285,7 @@ fn step_track(
         s[5] += 1.0;
         let n = s[5];
         let yaw = align_yaw(0.5 * s[2].atan2(s[3]), pose.yaw_rad);
-        pose = Pose2::new(s[0] / n, s[1] / n, wrap(yaw));
+        pose = Pose2::new(s[0] / n, s[1] / n, wrap_pi(yaw));
         z = s[4] / n;
         v = [0.0, 0.0];
     } else {
@@ -287,6 +310,7 @@ fn step_track(
         score,
         num_points: inst.num_points,
         interpolated: false,
+        motion: MotionState::classify(v[0].hypot(v[1]), track.moved, p.stationary_speed_mps),
     };
     (Some(track), Some(refined))
 }

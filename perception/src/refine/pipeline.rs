@@ -9,7 +9,7 @@ use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
 use crate::track::{Detection, TrackOutput, Tracker, TrackerParams, Tracklet};
 
 use super::{
-    FrameObjects, OnlineRefiner, RefineError, RefineParams, RefinedBox, RefinedTrack,
+    FrameObjects, MotionState, OnlineRefiner, RefineError, RefineParams, RefinedBox, RefinedTrack,
     refine_offline,
 };
 
@@ -246,8 +246,10 @@ pub fn discovery_box(stamp_ns: i64, o: &DiscoveredObject) -> DetectionBox {
     }
 }
 
-/// The label of a tracker output.
-pub fn track_box(stamp_ns: i64, o: &TrackOutput) -> DetectionBox {
+/// The label of a tracker output: the Kalman state, and the motion attribute from its speed
+/// (slower than `stationary_speed_mps` is stopped once the tracker has resolved the heading from
+/// motion, else parked).
+pub fn track_box(stamp_ns: i64, o: &TrackOutput, stationary_speed_mps: f64) -> DetectionBox {
     let b = &o.bbox;
     DetectionBox {
         sample_token: DetectionFile::token(stamp_ns),
@@ -257,7 +259,13 @@ pub fn track_box(stamp_ns: i64, o: &TrackOutput) -> DetectionBox {
         velocity: [o.velocity_mps[0], o.velocity_mps[1]],
         detection_name: VEHICLE.to_string(),
         detection_score: o.score,
-        attribute_name: String::new(),
+        attribute_name: MotionState::classify(
+            o.velocity_mps[0].hypot(o.velocity_mps[1]),
+            o.heading_resolved,
+            stationary_speed_mps,
+        )
+        .attribute_name()
+        .to_string(),
         track_id: Some(o.id.to_string()),
         num_pts: None,
     }
@@ -306,7 +314,11 @@ where
         times.max_track_online_frame_s = times.max_track_online_frame_s.max(track_s + online_s);
         let objects = &kept[kept.len() - 1].objects;
         disc_boxes.extend(objects.iter().map(|o| discovery_box(frame.stamp_ns, o)));
-        track_boxes.extend(out.tracked.iter().map(|o| track_box(frame.stamp_ns, o)));
+        track_boxes.extend(
+            out.tracked
+                .iter()
+                .map(|o| track_box(frame.stamp_ns, o, params.refine.stationary_speed_mps)),
+        );
         online_boxes.extend(out.online.iter().map(|b| b.detection_box()));
         tracklets.extend(out.finished);
         offline_tracks.extend(out.offline);

@@ -448,3 +448,101 @@ fn online_refiner_is_deterministic_and_tracks_are_independent() {
         assert_eq!(alone, mixed, "track {}", 10 + c);
     }
 }
+
+/// Frames of one car along +x from `x0`, at `x_at(k)` in frame `k`, heading `yaw_at(k)`.
+fn car_frames(
+    n: usize,
+    x_at: impl Fn(usize) -> f64,
+    yaw_at: impl Fn(usize) -> f64,
+) -> Vec<FrameObjects> {
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED);
+    (0..n)
+        .map(|k| FrameObjects {
+            stamp_ns: k as i64 * FRAME_NS,
+            objects: vec![car(&mut rng, x_at(k), 5.0, yaw_at(k), 0.0)],
+        })
+        .collect()
+}
+
+#[test]
+fn labels_carry_moving_stopped_and_parked_attributes() {
+    // Waits 15 frames, then drives off at 5 m/s along +x.
+    let x = |k: usize| 10.0 + 0.5 * k.saturating_sub(15) as f64;
+    let frames = car_frames(30, x, |_| 0.0);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
+    let b = &tracks[0].boxes;
+    // The Theil-Sen line over 5 frames each side turns within a few frames of the start.
+    for k in 0..12 {
+        assert_eq!(b[k].motion, MotionState::Stopped, "frame {k}: {:?}", b[k]);
+    }
+    for k in 19..30 {
+        assert_eq!(b[k].motion, MotionState::Moving, "frame {k}: {:?}", b[k]);
+    }
+    assert_eq!(b[20].detection_box().attribute_name, "vehicle.moving");
+    assert_eq!(b[0].detection_box().attribute_name, "vehicle.stopped");
+
+    let frames = car_frames(20, |_| 10.0, |_| 0.0);
+    let t = tracklet(&frames, [0.0, 0.0]);
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
+    assert!(
+        tracks[0]
+            .boxes
+            .iter()
+            .all(|b| b.detection_box().attribute_name == "vehicle.parked")
+    );
+}
+
+#[test]
+fn motion_state_thresholds() {
+    assert_eq!(MotionState::classify(0.3, false, 0.3), MotionState::Moving);
+    assert_eq!(MotionState::classify(0.29, true, 0.3), MotionState::Stopped);
+    assert_eq!(MotionState::classify(0.0, false, 0.3), MotionState::Parked);
+}
+
+#[test]
+fn a_slow_car_along_y_keeps_one_heading() {
+    // 0.8 m/s along +y: too slow to resolve the heading from motion (1.5 m/s), and its boxes'
+    // yaw straddles pi/2, where a wrap into (-pi/2, pi/2] flips between -pi/2 and pi/2.
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED);
+    let frames: Vec<FrameObjects> = (0..20)
+        .map(|k| {
+            let yaw = half_pi + if k % 2 == 0 { 0.01 } else { -0.01 };
+            FrameObjects {
+                stamp_ns: k as i64 * FRAME_NS,
+                objects: vec![car(&mut rng, 10.0, 5.0 + 0.08 * k as f64, yaw, 0.0)],
+            }
+        })
+        .collect();
+    let t = tracklet(&frames, [0.0, 0.8]);
+    let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
+    let b = &tracks[0].boxes;
+    assert_eq!(b.len(), 20);
+    for x in b {
+        assert!(wrap_pi(x.yaw_rad - b[0].yaw_rad).abs() < 0.1, "{x:?} vs {:?}", b[0]);
+        assert!(wrap_half_pi(x.yaw_rad - half_pi).abs() < 0.1, "{x:?}");
+        assert_eq!(x.motion, MotionState::Moving);
+    }
+}
+
+#[test]
+fn a_centre_off_its_neighbours_line_moves_onto_it() {
+    // 4 m/s along +x; in frame 8 the instance's points (and box) sit 1.2 m ahead of the car,
+    // as when the ICP slides a partly seen instance along its object.
+    let x = |k: usize| 10.0 + 0.4 * k as f64 + if k == 8 { 1.2 } else { 0.0 };
+    let frames = car_frames(17, x, |_| 0.0);
+    let t = tracklet(&frames, [4.0, 0.0]);
+    let run = |outlier: Option<f64>| {
+        let params = RefineParams {
+            trajectory_outlier_m: outlier,
+            ..synthetic_params()
+        };
+        refine_offline(&[t.clone()], &frames, &params).unwrap()[0].boxes[8]
+    };
+    let kept = run(None);
+    assert!((kept.centre_m[0] - 14.4).abs() < 0.1, "{kept:?}");
+    let moved = run(Some(0.3));
+    assert!((moved.centre_m[0] - 13.2).abs() < 0.1, "{moved:?}");
+    assert!((moved.velocity_mps[0] - 4.0).abs() < 0.2, "{moved:?}");
+}

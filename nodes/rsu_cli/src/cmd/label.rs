@@ -435,6 +435,8 @@ pub fn boxes_of(stamp_ns: i64, objects: &[DiscoveredObject]) -> Vec<DetectionBox
 struct Stages {
     labeler: Labeler,
     method: Method,
+    /// The refinement's stationary speed, which the tracked labels' attributes use too.
+    stationary_speed_mps: f64,
 }
 
 impl Stages {
@@ -451,9 +453,15 @@ impl Stages {
             Method::Tracked => LabelStages::default(),
             _ => return Ok(None),
         };
-        let labeler = Labeler::new(TrackerParams::default(), RefineParams::default(), stages)
+        let refine = RefineParams::default();
+        let stationary_speed_mps = refine.stationary_speed_mps;
+        let labeler = Labeler::new(TrackerParams::default(), refine, stages)
             .context("tracking and refinement parameters")?;
-        Ok(Some(Self { labeler, method }))
+        Ok(Some(Self {
+            labeler,
+            method,
+            stationary_speed_mps,
+        }))
     }
 
     /// The frame's labels after tracking (and online refinement). Offline refinement labels the
@@ -471,7 +479,11 @@ impl Stages {
         add_refined(labels, &out.offline);
         Ok(match self.method {
             Method::Online => out.online.iter().map(|b| b.detection_box()).collect(),
-            Method::Tracked => out.tracked.iter().map(|o| track_box(stamp_ns, o)).collect(),
+            Method::Tracked => out
+                .tracked
+                .iter()
+                .map(|o| track_box(stamp_ns, o, self.stationary_speed_mps))
+                .collect(),
             _ => Vec::new(),
         })
     }
