@@ -27,6 +27,7 @@ mod offline;
 mod online;
 mod pipeline;
 pub mod pose;
+mod traffic;
 
 pub use geom::Pose2;
 pub use icp::{BevTarget, IcpParams, IcpResult, icp_bev};
@@ -37,6 +38,7 @@ pub use pipeline::{
     labels_file, run_sequence, track_box,
 };
 pub use pose::{PoseFit, PoseParams, fit_fixed_size_pose};
+pub use traffic::TrafficField;
 
 use crate::discovery::DiscoveredObject;
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
@@ -138,6 +140,10 @@ pub struct RefineParams {
     pub stationary_speed_mps: f64,
     /// Shortest stationary run given one pose, frames.
     pub min_stationary_frames: usize,
+    /// Offline: tracklets that never move take their direction from the traffic of the resolved
+    /// tracklets beside them, and are `vehicle.stopped` when they stand in a running lane
+    /// ([`TrafficField`]).
+    pub traffic_context: bool,
     /// Whether coasting frames (no detection) between two matched ones are interpolated offline.
     pub fill_coasting: bool,
     /// Score factor of interpolated boxes, 0..1.
@@ -180,6 +186,7 @@ impl Default for RefineParams {
             heading_min_moving_frames: 5,
             stationary_speed_mps: 0.3,
             min_stationary_frames: 3,
+            traffic_context: true,
             fill_coasting: true,
             interpolated_score_factor: 0.8,
             score_length_scale: 10.0,
@@ -384,6 +391,9 @@ pub struct RefinedTrack {
     pub aligned_instances: usize,
     /// Matched instances.
     pub instances: usize,
+    /// Whether the heading is resolved from the object's own sustained motion (else it is only
+    /// known modulo pi, or from the traffic beside it: [`TrafficField`]).
+    pub heading_resolved: bool,
     /// One box per frame, in stamp order.
     pub boxes: Vec<RefinedBox>,
 }

@@ -7,6 +7,7 @@ use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
 use super::geom::{Pose2, cap_points, quantile, stride_subsample};
 use super::icp::{BevTarget, icp_bev};
 use super::pose::fit_fixed_size_pose;
+use super::traffic::TrafficField;
 use super::{
     AlignTarget, FrameObjects, MotionState, RefineError, RefineParams, RefinedBox, RefinedTrack,
     VelocitySource, tracklet_score,
@@ -380,8 +381,29 @@ fn frame_at(
 
 /// Refines every tracklet with at least `min_tracklet_hits` matched detections; `frames` must be
 /// sorted by stamp and hold every frame the tracklets refer to. Tracks come out in tracklet order,
-/// each with one box per frame (coasting frames interpolated when `fill_coasting`).
+/// each with one box per frame (coasting frames interpolated when `fill_coasting`). With
+/// `traffic_context`, the tracklets that never move are then oriented by the traffic of the
+/// others ([`TrafficField::orient`]).
 pub fn refine_offline(
+    tracklets: &[Tracklet],
+    frames: &[FrameObjects],
+    params: &RefineParams,
+) -> Result<Vec<RefinedTrack>, RefineError> {
+    let mut out = refine_tracklets(tracklets, frames, params)?;
+    if params.traffic_context {
+        let mut field = TrafficField::new();
+        for t in &out {
+            field.add_track(t, params.heading_min_speed_mps);
+        }
+        for t in &mut out {
+            field.orient(t);
+        }
+    }
+    Ok(out)
+}
+
+/// [`refine_offline`] without the traffic context.
+pub(super) fn refine_tracklets(
     tracklets: &[Tracklet],
     frames: &[FrameObjects],
     params: &RefineParams,
@@ -658,6 +680,7 @@ fn refine_tracklet(
         .filter(|(k, _)| sustained[*k])
         .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
         .collect();
+    let resolved = !moving.is_empty();
     // Unresolved (no sustained motion): the heading is only known modulo pi; each frame follows the one before, so
     // the direction is at least the same all along the tracklet (a yaw near +-pi/2 wrapped into
     // (-pi/2, pi/2] would flip between frames).
@@ -814,6 +837,7 @@ fn refine_tracklet(
         .collect();
     Ok(Some(RefinedTrack {
         track_id: t.id,
+        heading_resolved: resolved,
         size_lwh_m: size,
         score,
         aggregate_points: agg.len(),

@@ -8,9 +8,10 @@ use crate::discovery::{DiscoveredObject, Discoverer, DiscoveryParams, SyncFrame}
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
 use crate::track::{Detection, TrackOutput, Tracker, TrackerParams, Tracklet};
 
+use super::offline::refine_tracklets;
+use super::traffic::TrafficField;
 use super::{
     FrameObjects, MotionState, OnlineRefiner, RefineError, RefineParams, RefinedBox, RefinedTrack,
-    refine_offline,
 };
 
 /// Which stages a [`Labeler`] runs after the tracker.
@@ -44,12 +45,17 @@ pub struct FrameLabels {
 /// labeler keeps the frames a live track's history reaches back to, and of each kept frame only
 /// the objects some track matched (the others' points are dropped, their slots stay so detection
 /// indices hold): memory follows the longest live track, not the bag. The refined tracks equal
-/// [`refine_offline`] over [`Tracker::finish`]'s tracklets, in the order the tracks end.
+/// [`refine_offline`] over [`Tracker::finish`]'s tracklets, in the order the tracks end; with
+/// `traffic_context`, the tracks that never move wait (as boxes, without their points) for
+/// [`Labeler::finish`], where the traffic of the whole recording orients them.
 #[derive(Debug, Clone)]
 pub struct Labeler {
     tracker: Tracker,
     online: Option<OnlineRefiner>,
     offline: Option<(RefineParams, VecDeque<FrameObjects>)>,
+    /// The resolved tracks' traffic so far, and the unresolved tracks waiting for all of it.
+    traffic: TrafficField,
+    unresolved: Vec<RefinedTrack>,
 }
 
 impl Labeler {
@@ -68,6 +74,8 @@ impl Labeler {
                 None
             },
             offline: stages.offline.then(|| (refine, VecDeque::new())),
+            traffic: TrafficField::new(),
+            unresolved: Vec::new(),
         })
     }
 
@@ -127,11 +135,12 @@ impl Labeler {
                 }
             }
             frames.push_back(FrameObjects { stamp_ns, objects });
-            offline = refine_offline(&finished, frames.make_contiguous(), params)?;
+            let refined = refine_tracklets(&finished, frames.make_contiguous(), params)?;
             let oldest = self.tracker.oldest_live_stamp_ns().unwrap_or(i64::MAX);
             while frames.front().is_some_and(|f| f.stamp_ns < oldest) {
                 frames.pop_front();
             }
+            offline = release(params, refined, &mut self.traffic, &mut self.unresolved);
         }
         let t3 = clock_s();
         Ok(FrameLabels {
@@ -144,18 +153,44 @@ impl Labeler {
     }
 
     /// Ends the sequence: the tracklets still open (live tracks and any not yet handed over),
-    /// sorted by id, and their offline refinement.
-    pub fn finish(self) -> Result<(Vec<Tracklet>, Vec<RefinedTrack>), RefineError> {
+    /// sorted by id, and their offline refinement, followed by the tracks that waited for the
+    /// traffic context (by id).
+    pub fn finish(mut self) -> Result<(Vec<Tracklet>, Vec<RefinedTrack>), RefineError> {
         let tracklets = self.tracker.finish();
-        let refined = match &self.offline {
-            Some((params, frames)) => {
-                let frames: Vec<FrameObjects> = frames.iter().cloned().collect();
-                refine_offline(&tracklets, &frames, params)?
-            }
-            None => Vec::new(),
+        let Some((params, frames)) = self.offline.take() else {
+            return Ok((tracklets, Vec::new()));
         };
-        Ok((tracklets, refined))
+        let frames: Vec<FrameObjects> = frames.into_iter().collect();
+        let refined = refine_tracklets(&tracklets, &frames, &params)?;
+        let mut out = release(&params, refined, &mut self.traffic, &mut self.unresolved);
+        let mut waiting = self.unresolved;
+        waiting.sort_by_key(|t| t.track_id);
+        for mut t in waiting {
+            self.traffic.orient(&mut t);
+            out.push(t);
+        }
+        Ok((tracklets, out))
     }
+}
+
+/// Of `refined`, returns the tracks that need no traffic context (all of them without
+/// `traffic_context`), adding their traffic to `traffic`, and moves the others to `waiting`.
+fn release(
+    params: &RefineParams,
+    refined: Vec<RefinedTrack>,
+    traffic: &mut TrafficField,
+    waiting: &mut Vec<RefinedTrack>,
+) -> Vec<RefinedTrack> {
+    let mut out = Vec::with_capacity(refined.len());
+    for t in refined {
+        if params.traffic_context && !t.heading_resolved {
+            waiting.push(t);
+        } else {
+            traffic.add_track(&t, params.heading_min_speed_mps);
+            out.push(t);
+        }
+    }
+    out
 }
 
 /// Parameters of [`run_sequence`].

@@ -473,11 +473,11 @@ fn labels_carry_moving_stopped_and_parked_attributes() {
     let tracks = refine_offline(&[t], &frames, &synthetic_params()).unwrap();
     let b = &tracks[0].boxes;
     // The Theil-Sen line over 5 frames each side turns within a few frames of the start.
-    for k in 0..12 {
-        assert_eq!(b[k].motion, MotionState::Stopped, "frame {k}: {:?}", b[k]);
+    for (k, x) in b.iter().enumerate().take(12) {
+        assert_eq!(x.motion, MotionState::Stopped, "frame {k}: {x:?}");
     }
-    for k in 19..30 {
-        assert_eq!(b[k].motion, MotionState::Moving, "frame {k}: {:?}", b[k]);
+    for (k, x) in b.iter().enumerate().skip(19) {
+        assert_eq!(x.motion, MotionState::Moving, "frame {k}: {x:?}");
     }
     assert_eq!(b[20].detection_box().attribute_name, "vehicle.moving");
     assert_eq!(b[0].detection_box().attribute_name, "vehicle.stopped");
@@ -520,7 +520,11 @@ fn a_slow_car_along_y_keeps_one_heading() {
     let b = &tracks[0].boxes;
     assert_eq!(b.len(), 20);
     for x in b {
-        assert!(wrap_pi(x.yaw_rad - b[0].yaw_rad).abs() < 0.1, "{x:?} vs {:?}", b[0]);
+        assert!(
+            wrap_pi(x.yaw_rad - b[0].yaw_rad).abs() < 0.1,
+            "{x:?} vs {:?}",
+            b[0]
+        );
         assert!(wrap_half_pi(x.yaw_rad - half_pi).abs() < 0.1, "{x:?}");
         assert_eq!(x.motion, MotionState::Moving);
     }
@@ -538,11 +542,98 @@ fn a_centre_off_its_neighbours_line_moves_onto_it() {
             trajectory_outlier_m: outlier,
             ..synthetic_params()
         };
-        refine_offline(&[t.clone()], &frames, &params).unwrap()[0].boxes[8]
+        refine_offline(std::slice::from_ref(&t), &frames, &params).unwrap()[0].boxes[8]
     };
     let kept = run(None);
     assert!((kept.centre_m[0] - 14.4).abs() < 0.1, "{kept:?}");
     let moved = run(Some(0.3));
     assert!((moved.centre_m[0] - 13.2).abs() < 0.1, "{moved:?}");
     assert!((moved.velocity_mps[0] - 4.0).abs() < 0.2, "{moved:?}");
+}
+
+#[test]
+fn a_parked_car_faces_with_the_traffic_beside_it_streamed_as_batch() {
+    // The passing cars, mirrored, drive along -x in lanes y = 0, 4, 8; beside them a parked
+    // car at y = -3.5, whose boxes (yaw 0 modulo pi) say nothing of its direction.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 2);
+    let mut frames = passing_cars(60);
+    for f in &mut frames {
+        f.objects.push(car(&mut rng, -4.0, -3.5, 0.0, 0.0));
+        for o in &mut f.objects {
+            for p in &mut o.points {
+                p[0] = -p[0];
+            }
+            o.fitted.centre[0] = -o.fitted.centre[0];
+        }
+    }
+    let tracker = TrackerParams::default();
+    let refine = RefineParams::default();
+    let mut labeler = Labeler::new(
+        tracker,
+        refine,
+        LabelStages {
+            online: false,
+            offline: true,
+        },
+    )
+    .unwrap();
+    let mut batch_tracker = Tracker::new(tracker).unwrap();
+    let mut streamed = Vec::new();
+    for f in &frames {
+        let dets: Vec<Detection> = f
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection::from_discovered(o, i))
+            .collect();
+        batch_tracker.update(f.stamp_ns, &dets).unwrap();
+        streamed.extend(labeler.push(f.stamp_ns, f.objects.clone()).unwrap().offline);
+    }
+    let (_, rest) = labeler.finish().unwrap();
+    streamed.extend(rest);
+    streamed.sort_by_key(|t| t.track_id);
+    let batch = refine_offline(&batch_tracker.finish(), &frames, &refine).unwrap();
+    assert_eq!(streamed, batch);
+    let parked: Vec<&RefinedTrack> = batch.iter().filter(|t| !t.heading_resolved).collect();
+    assert_eq!(parked.len(), 1, "{batch:?}");
+    assert_eq!(parked[0].boxes.len(), 60);
+    for b in &parked[0].boxes {
+        assert!((b.centre_m[1] + 3.5).abs() < 0.1, "{b:?}");
+        assert!(
+            wrap_pi(b.yaw_rad - std::f64::consts::PI).abs() < 0.1,
+            "{b:?}"
+        );
+        assert_eq!(b.motion, MotionState::Parked);
+    }
+    // Without the traffic context it keeps the direction its boxes gave it.
+    let alone = refine_offline(
+        &batch_tracker_tracklets(&frames, tracker),
+        &frames,
+        &RefineParams {
+            traffic_context: false,
+            ..refine
+        },
+    )
+    .unwrap();
+    let alone = alone.iter().find(|t| !t.heading_resolved).unwrap();
+    assert!(
+        wrap_pi(alone.boxes[0].yaw_rad).abs() < 0.1,
+        "{:?}",
+        alone.boxes[0]
+    );
+}
+
+/// The tracklets of a batch tracker run over `frames`.
+fn batch_tracker_tracklets(frames: &[FrameObjects], params: TrackerParams) -> Vec<Tracklet> {
+    let mut tracker = Tracker::new(params).unwrap();
+    for f in frames {
+        let dets: Vec<Detection> = f
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection::from_discovered(o, i))
+            .collect();
+        tracker.update(f.stamp_ns, &dets).unwrap();
+    }
+    tracker.finish()
 }

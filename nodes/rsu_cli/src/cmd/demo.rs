@@ -52,14 +52,16 @@ pub struct Row {
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<19} {:>6} {:>6} {:>7} {:>6} {:>8} {:>6} {:>9} {:>9} {:>10} {:>8} {:>6} {:>4}\n",
+        "{:<19} {:>6} {:>6} {:>6} {:>7} {:>6} {:>8} {:>6} {:>6} {:>9} {:>9} {:>10} {:>8} {:>6} {:>4}\n",
         "method",
         "mAP",
         "NDS",
+        "NDS-A",
         "ATE[m]",
         "ASE",
         "AOE[rad]",
         "AVE",
+        "AAE",
         "ATEmov[m]",
         "rec@BEV.3",
         "prec@BEV.3",
@@ -70,14 +72,16 @@ pub fn table(rows: &[Row]) -> String {
     for r in rows {
         let e = &r.result;
         s.push_str(&format!(
-            "{:<19} {:>6.2} {:>6.2} {:>7.3} {:>6.3} {:>8.3} {:>6.3} {:>9.3} {:>9.2} {:>10.2} {:>8.1} {:>6} {:>4}\n",
+            "{:<19} {:>6.2} {:>6.2} {:>6.2} {:>7.3} {:>6.3} {:>8.3} {:>6.3} {:>6.3} {:>9.3} {:>9.2} {:>10.2} {:>8.1} {:>6} {:>4}\n",
             r.method,
             100.0 * e.map,
             100.0 * e.nds,
+            100.0 * e.nds_no_attr,
             e.ate_m,
             e.ase,
             e.aoe_rad,
             e.ave_mps,
+            e.aae,
             e.moving.ate_m,
             100.0 * e.recall_bev_iou03,
             100.0 * e.precision_bev_iou03,
@@ -186,8 +190,10 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
     );
     print!("{}", table(&rows));
     println!(
-        "\nmAP/NDS/recall/precision in %, errors as nuscenes-devkit defines them (discovery rows estimate no\n\
-         velocity and no attribute is estimated: AVE and AAE count fully there). Rendered frame: {}\nTable as JSON: {}",
+        "\nmAP/NDS/recall/precision in %, errors as nuscenes-devkit defines them. NDS-A leaves out the attribute\n\
+         term (5 mAP + 4 TP scores) / 9. Discovery rows estimate neither velocity nor attribute (AVE and AAE\n\
+         count fully there); tracked, online and refined label vehicle.moving / stopped / parked.\n\
+         Rendered frame: {}\nTable as JSON: {}",
         bev.display(),
         results_path.display()
     );

@@ -1,0 +1,285 @@
+//! The site's traffic, learnt from the bag itself, for the objects that never move.
+//!
+//! A tracklet without sustained motion has its heading only modulo pi, and a vehicle that stands
+//! still through the whole recording cannot say whether it is parked or waiting in a queue. The
+//! resolved tracklets of the same recording can: their moving boxes mark where traffic flows and
+//! in which direction. [`TrafficField`] keeps them on a BEV grid (a unit heading vector per
+//! box), and [`TrafficField::orient`] turns a stationary tracklet to face the way the traffic
+//! beside it flows (most parked cars face with the traffic of the lane beside them, and a queue
+//! faces the way its lane flows), and labels it `vehicle.stopped` when it stands where traffic
+//! flows the same way (in a running lane, not a parking lane).
+//!
+//! Limits: a vehicle parked against the traffic beside it comes out reversed, and a queue whose
+//! lane carried no moving traffic during the recording stays `vehicle.parked`.
+
+use std::collections::BTreeMap;
+
+use crate::track::wrap_pi;
+
+use super::{MotionState, RefinedTrack};
+
+/// Grid cell, metres.
+const CELL_M: f64 = 1.0;
+/// Gaussian weight of traffic by its distance sideways from the object's axis for the direction
+/// vote, metres (the lane beside, 3.5 m off, weighs 0.22; the lane beyond it, 7 m off, 0.002),
+/// within `LANE_REACH_M` ahead or behind ...
+const DIRECTION_SIGMA_M: f64 = 2.0;
+/// ... and this many sigmas sideways.
+const DIRECTION_CUTOFF_SIGMAS: f64 = 3.0;
+/// Traffic whose direction is farther than this from the object's axis (modulo pi) does not
+/// count (crossing traffic), radians.
+const PARALLEL_TOLERANCE_RAD: f64 = 0.44;
+/// The weighted vote (in boxes) a direction needs (one pass in the lane beside at 10 m/s, a box
+/// every metre over 40 m, weighs about 9) ...
+const MIN_DIRECTION_VOTE: f64 = 1.0;
+/// ... and its share of all the parallel traffic's weight (0.5: three to one).
+const MIN_DIRECTION_DOMINANCE: f64 = 0.5;
+/// Same-direction traffic at most this far sideways from the object's axis ...
+const LANE_HALF_WIDTH_M: f64 = 1.0;
+/// ... and this far ahead or behind it puts the object in a running lane, ...
+const LANE_REACH_M: f64 = 20.0;
+/// ... when at least this many boxes passed there.
+const MIN_LANE_BOXES: f64 = 5.0;
+
+/// Moving traffic on a BEV grid: per cell the sum of the unit heading vectors of the moving boxes
+/// whose centre fell in it (ordered cells: the votes are summed in one order, so labels are
+/// reproducible to the bit).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrafficField {
+    cells: BTreeMap<(i64, i64), [f64; 2]>,
+}
+
+impl TrafficField {
+    /// An empty field.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds the boxes of `track` moving at `min_speed_mps` or faster, when its heading is resolved
+    /// from motion (else its boxes say nothing about the direction).
+    pub fn add_track(&mut self, track: &RefinedTrack, min_speed_mps: f64) {
+        if !track.heading_resolved {
+            return;
+        }
+        for b in &track.boxes {
+            if b.motion != MotionState::Moving
+                || b.velocity_mps[0].hypot(b.velocity_mps[1]) < min_speed_mps
+            {
+                continue;
+            }
+            let key = (
+                (b.centre_m[0] / CELL_M).floor() as i64,
+                (b.centre_m[1] / CELL_M).floor() as i64,
+            );
+            let (s, c) = b.yaw_rad.sin_cos();
+            let cell = self.cells.entry(key).or_insert([0.0, 0.0]);
+            cell[0] += c;
+            cell[1] += s;
+        }
+    }
+
+    /// Moving boxes in the field.
+    pub fn len(&self) -> usize {
+        self.cells
+            .values()
+            .map(|v| v[0].hypot(v[1]).round() as usize)
+            .sum()
+    }
+
+    /// Whether the field holds no traffic.
+    pub fn is_empty(&self) -> bool {
+        self.cells.is_empty()
+    }
+
+    /// For a tracklet whose heading is not resolved from motion: turns all its boxes by pi when
+    /// the traffic beside it flows the other way, and labels its parked boxes stopped when it
+    /// stands in a running lane. Returns whether the boxes were turned. Resolved tracklets are
+    /// left alone.
+    pub fn orient(&self, track: &mut RefinedTrack) -> bool {
+        if track.heading_resolved || track.boxes.is_empty() || self.cells.is_empty() {
+            return false;
+        }
+        // The object's place and axis: its boxes' mean centre and mean axis (doubled angles).
+        let n = track.boxes.len() as f64;
+        let (mut cx, mut cy, mut s2, mut c2) = (0.0, 0.0, 0.0, 0.0);
+        for b in &track.boxes {
+            cx += b.centre_m[0] / n;
+            cy += b.centre_m[1] / n;
+            s2 += (2.0 * b.yaw_rad).sin();
+            c2 += (2.0 * b.yaw_rad).cos();
+        }
+        let axis = 0.5 * s2.atan2(c2);
+        let (sa, ca) = axis.sin_cos();
+        let reach = DIRECTION_SIGMA_M * DIRECTION_CUTOFF_SIGMAS;
+        let (mut beside, mut beside_total, mut lane, mut lane_total) = (0.0, 0.0, 0.0, 0.0);
+        for (&(i, j), v) in &self.cells {
+            let px = (i as f64 + 0.5) * CELL_M - cx;
+            let py = (j as f64 + 0.5) * CELL_M - cy;
+            let count = v[0].hypot(v[1]);
+            if count <= 0.0 {
+                continue;
+            }
+            // The traffic's direction against the axis; its place along and across the axis.
+            let cos_dir = (v[0] * ca + v[1] * sa) / count;
+            if cos_dir.abs() < PARALLEL_TOLERANCE_RAD.cos() {
+                continue;
+            }
+            let along = px * ca + py * sa;
+            let across = -px * sa + py * ca;
+            if across.abs() <= LANE_HALF_WIDTH_M && along.abs() <= LANE_REACH_M {
+                lane += count * cos_dir.signum();
+                lane_total += count;
+            }
+            if across.abs() <= reach && along.abs() <= LANE_REACH_M {
+                let w = (-0.5 * across * across / (DIRECTION_SIGMA_M * DIRECTION_SIGMA_M)).exp();
+                beside += w * count * cos_dir.signum();
+                beside_total += w * count;
+            }
+        }
+        // Standing in a running lane: its traffic's direction, and stopped. Else the traffic
+        // beside it gives the direction.
+        let decided = |vote: f64, total: f64, min: f64| {
+            vote.abs() >= min && vote.abs() >= MIN_DIRECTION_DOMINANCE * total
+        };
+        let in_lane = decided(lane, lane_total, MIN_LANE_BOXES);
+        let vote = if in_lane {
+            lane
+        } else if decided(beside, beside_total, MIN_DIRECTION_VOTE) {
+            beside
+        } else {
+            return false;
+        };
+        // The object faces +axis when the traffic does.
+        let facing = if vote > 0.0 {
+            axis
+        } else {
+            wrap_pi(axis + std::f64::consts::PI)
+        };
+        let mut turned = false;
+        for b in &mut track.boxes {
+            if wrap_pi(b.yaw_rad - facing).abs() > std::f64::consts::FRAC_PI_2 {
+                b.yaw_rad = wrap_pi(b.yaw_rad + std::f64::consts::PI);
+                turned = true;
+            }
+            if in_lane && b.motion == MotionState::Parked {
+                b.motion = MotionState::Stopped;
+            }
+        }
+        turned
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::refine::RefinedBox;
+
+    fn track(id: u32, boxes: Vec<RefinedBox>, resolved: bool) -> RefinedTrack {
+        RefinedTrack {
+            track_id: id,
+            size_lwh_m: [4.5, 1.8, 1.5],
+            score: 0.9,
+            aggregate_points: 1000,
+            aligned_instances: boxes.len(),
+            instances: boxes.len(),
+            heading_resolved: resolved,
+            boxes,
+        }
+    }
+
+    fn bx(x: f64, y: f64, yaw: f64, v: [f64; 2], motion: MotionState) -> RefinedBox {
+        RefinedBox {
+            stamp_ns: 0,
+            track_id: 1,
+            centre_m: [x, y, 0.75],
+            length_m: 4.5,
+            width_m: 1.8,
+            height_m: 1.5,
+            yaw_rad: yaw,
+            velocity_mps: v,
+            score: 0.9,
+            num_points: 100,
+            interpolated: false,
+            motion,
+        }
+    }
+
+    /// Westbound traffic along y = 1.75 from x = 60 to x = 10.
+    fn westbound() -> TrafficField {
+        let pi = std::f64::consts::PI;
+        let boxes = (0..100)
+            .map(|k| {
+                bx(
+                    60.0 - 0.5 * k as f64,
+                    1.75,
+                    pi,
+                    [-5.0, 0.0],
+                    MotionState::Moving,
+                )
+            })
+            .collect();
+        let mut field = TrafficField::new();
+        field.add_track(&track(1, boxes, true), 1.5);
+        field
+    }
+
+    #[test]
+    fn a_parked_car_beside_the_lane_faces_with_its_traffic_and_stays_parked() {
+        let field = westbound();
+        assert_eq!(field.len(), 100);
+        // Parked 3.5 m to the side of the lane, its box saying yaw 0 (east).
+        let mut t = track(
+            2,
+            vec![bx(30.0, 5.3, 0.0, [0.0, 0.0], MotionState::Parked); 10],
+            false,
+        );
+        assert!(field.orient(&mut t));
+        for b in &t.boxes {
+            assert!(
+                wrap_pi(b.yaw_rad - std::f64::consts::PI).abs() < 1e-9,
+                "{b:?}"
+            );
+            assert_eq!(b.motion, MotionState::Parked);
+        }
+        // Already facing the traffic's way: unchanged.
+        assert!(!field.orient(&mut t));
+    }
+
+    #[test]
+    fn a_car_standing_in_the_lane_is_stopped() {
+        let field = westbound();
+        let mut t = track(
+            3,
+            vec![bx(20.0, 1.8, 0.02, [0.0, 0.0], MotionState::Parked); 10],
+            false,
+        );
+        field.orient(&mut t);
+        for b in &t.boxes {
+            assert!(
+                wrap_pi(b.yaw_rad - std::f64::consts::PI).abs() < 0.03,
+                "{b:?}"
+            );
+            assert_eq!(b.motion, MotionState::Stopped);
+        }
+    }
+
+    #[test]
+    fn far_or_crossing_traffic_and_resolved_tracks_change_nothing() {
+        let field = westbound();
+        let original = vec![bx(30.0, 12.0, 0.0, [0.0, 0.0], MotionState::Parked); 5];
+        // 10 m off the lane.
+        let mut far = track(4, original.clone(), false);
+        assert!(!field.orient(&mut far));
+        assert_eq!(far.boxes, original);
+        // Across the lane (heading north-south) on top of it.
+        let across = vec![bx(30.0, 1.75, 1.5, [0.0, 0.0], MotionState::Parked); 5];
+        let mut crossing = track(5, across.clone(), false);
+        assert!(!field.orient(&mut crossing));
+        assert_eq!(crossing.boxes, across);
+        // Resolved from its own motion.
+        let own = vec![bx(30.0, 1.75, 0.0, [0.0, 0.0], MotionState::Stopped); 5];
+        let mut resolved = track(6, own.clone(), true);
+        assert!(!field.orient(&mut resolved));
+        assert_eq!(resolved.boxes, own);
+    }
+}
