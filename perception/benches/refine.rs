@@ -1,9 +1,13 @@
 //! Criterion benchmarks of refinement.
 //!
-//! - `track_and_online_refine_50_objects`: one frame of the tracker plus online refinement with
-//!   50 tracked vehicles (budget: 10 ms per frame; the tracker alone is about 0.8 ms). Each
-//!   vehicle is a 4.5 x 1.8 x 1.5 m box seen as an L (two sides and the roof) with range noise,
-//!   ~400 points, moving at up to 10 m/s; tracks and aggregates are warmed up over 30 frames.
+//! - `track_and_online_refine_50_objects`: the tracker plus online refinement with 50 tracked
+//!   vehicles (budget: 10 ms per frame; the tracker alone is about 0.8 ms). Each vehicle is a
+//!   4.5 x 1.8 x 1.5 m box seen as an L (two sides and the roof) with range noise, ~400 points,
+//!   moving at up to 10 m/s; tracks and aggregates are warmed up over 30 frames. The tracks were
+//!   born together, so all 50 refit their box in the same one of every `online_refit_every` (3)
+//!   frames: `.../frame_{0,1,2}` time each frame of one such cycle, and `.../cycle_mean` the
+//!   mean per frame over the cycle (what a live node spends on average, its tracks' refits
+//!   spread over the frames).
 //! - `offline_refine_20s_2_lidars`: offline refinement of a 20 s (200 frames) sequence of the
 //!   default crossing (2 LiDARs), after discovery and tracking (which are not timed).
 //!
@@ -25,8 +29,10 @@ use rsu_perception::track::{Detection, Tracker, TrackerParams};
 const SCENE_SEED: u64 = 51;
 /// Vehicles in the synthetic scene.
 const NUM_OBJECTS: usize = 50;
-/// Frames before the measured one.
+/// Frames before the measured ones.
 const WARM_FRAMES: usize = 30;
+/// Measured frames: one refit cycle (`RefineParams::online_refit_every`).
+const CYCLE_FRAMES: usize = 3;
 /// 10 Hz.
 const FRAME_NS: i64 = 100_000_000;
 /// Frames of the offline sequence (20 s).
@@ -84,7 +90,7 @@ fn synthetic_frames() -> Vec<Vec<DiscoveredObject>> {
             ]
         })
         .collect();
-    (0..=WARM_FRAMES)
+    (0..WARM_FRAMES + CYCLE_FRAMES)
         .map(|k| {
             let t = k as f64 * 0.1;
             objects
@@ -133,27 +139,58 @@ fn bench_online(c: &mut Criterion) {
             .expect("valid frame");
         online.update(k as i64 * FRAME_NS, &out, f);
     }
-    let last = &frames[WARM_FRAMES];
-    let dets = detections(last);
-    let stamp_ns = WARM_FRAMES as i64 * FRAME_NS;
     println!(
-        "online refinement: {} live tracks, {} refined tracks before the measured frame",
+        "online refinement: {} live tracks, {} refined tracks before the measured frames",
         tracker.num_tracks(),
         online.num_tracks()
     );
-    c.bench_function("track_and_online_refine_50_objects", |b| {
-        b.iter_batched(
-            || (tracker.clone(), online.clone()),
-            |(mut t, mut r)| {
-                let out = t
-                    .update(black_box(stamp_ns), black_box(&dets))
-                    .expect("valid");
-                let boxes = r.update(stamp_ns, &out, black_box(last));
-                black_box(boxes.iter().map(|b| b.centre_m[0]).sum::<f64>())
-            },
-            BatchSize::SmallInput,
-        )
+    let measured: Vec<(i64, Vec<Detection>, &Vec<DiscoveredObject>)> = (WARM_FRAMES
+        ..WARM_FRAMES + CYCLE_FRAMES)
+        .map(|k| (k as i64 * FRAME_NS, detections(&frames[k]), &frames[k]))
+        .collect();
+    // The state before frame `j` of the cycle.
+    let mut states = vec![(tracker.clone(), online.clone())];
+    for (stamp_ns, dets, objects) in &measured[..CYCLE_FRAMES - 1] {
+        let (mut t, mut r) = states[states.len() - 1].clone();
+        let out = t.update(*stamp_ns, dets).expect("valid");
+        r.update(*stamp_ns, &out, objects);
+        states.push((t, r));
+    }
+    let mut group = c.benchmark_group("track_and_online_refine_50_objects");
+    for (j, ((stamp_ns, dets, objects), state)) in measured.iter().zip(&states).enumerate() {
+        group.bench_function(format!("frame_{j}"), |b| {
+            b.iter_batched(
+                || state.clone(),
+                |(mut t, mut r)| {
+                    let out = t
+                        .update(black_box(*stamp_ns), black_box(dets))
+                        .expect("valid");
+                    let boxes = r.update(*stamp_ns, &out, black_box(objects));
+                    black_box(boxes.iter().map(|b| b.centre_m[0]).sum::<f64>())
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.bench_function("cycle_mean", |b| {
+        b.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                let (mut t, mut r) = states[0].clone();
+                let start = std::time::Instant::now();
+                for (stamp_ns, dets, objects) in &measured {
+                    let out = t
+                        .update(black_box(*stamp_ns), black_box(dets))
+                        .expect("valid");
+                    let boxes = r.update(*stamp_ns, &out, black_box(objects));
+                    black_box(boxes.len());
+                }
+                total += start.elapsed();
+            }
+            total / CYCLE_FRAMES as u32
+        })
     });
+    group.finish();
 }
 
 fn bench_offline(c: &mut Criterion) {

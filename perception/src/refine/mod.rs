@@ -93,7 +93,8 @@ pub struct RefineParams {
     pub voxel_m: f64,
     /// Points of an aggregate at most (voxel side grows to hold it).
     pub max_aggregate_points: usize,
-    /// Points of an online track's aggregate at most (bounds the per-frame cost).
+    /// Points of an online track's aggregate after each refit (between refits it grows to at
+    /// most twice this; bounds the per-frame cost).
     pub online_max_aggregate_points: usize,
     /// An online track's box is refitted to its aggregate every this many aligned instances
     /// (1: every frame), >= 1.

@@ -3,14 +3,16 @@
 //!
 //! Per confirmed track the refiner keeps a growing aggregate in the frame of the track's first
 //! refined instance, capped at `online_max_aggregate_points` (a coarser voxel grid, then every
-//! k-th point, when the base voxels leave too many). Each frame, the new instance is aligned to the
+//! k-th point, when the base voxels leave too many) at each refit; in between it grows by the
+//! instances (up to twice the cap). Each frame, the new instance is aligned to the
 //! aggregate by BEV ICP and added, the aggregate's box (the dimension so far) is refitted every
-//! `online_refit_every` aligned instances, and the instance's pose is re-solved with the dimension
+//! `online_refit_every` aligned instances (tracks in turn, by id, so that tracks born together
+//! spread their refits over the frames), and the instance's pose is re-solved with the dimension
 //! fixed. The cost per track and frame is bounded by the caps (ICP source points, aggregate
 //! points, pose points), and the box comes out in the same frame (no added latency). Between
-//! refits a track's frame is mostly the ICP and the re-capping of its aggregate; a refit (the
-//! L-shape search, on at most `online_heading_points` of the aggregate) costs about as much
-//! again. Tracks are refined in parallel (rayon); the output is that of a sequential run.
+//! refits a track's frame is mostly the ICP; a refit (re-capping the aggregate, the L-shape
+//! search on at most `online_heading_points` of it) costs about twice that. Tracks are refined
+//! in parallel (rayon); the output is that of a sequential run.
 //!
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
@@ -244,10 +246,15 @@ fn step_track(
                 let a = map([f64::from(q[0]), f64::from(q[1])]);
                 [a[0] as f32, a[1] as f32, q[2]]
             }));
-            track.aggregate =
-                cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
-            // The target and the box follow the aggregate every few instances.
-            if track.aligned.is_multiple_of(p.online_refit_every.max(1)) {
+            // The target and the box follow the aggregate every few instances; the aggregate is
+            // re-capped for them (or when it doubles), not on every instance. Tracks refit in
+            // turn (offset by their id), so tracks born together do not all refit in one frame.
+            let refit = (track.aligned + o.id).is_multiple_of(p.online_refit_every.max(1));
+            if refit || track.aggregate.len() > 2 * p.online_max_aggregate_points {
+                track.aggregate =
+                    cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
+            }
+            if refit {
                 track.target = BevTarget::new(bev_of(&track.aggregate));
                 if let Some((agg_from_box, size)) = fit_aggregate(
                     &track.aggregate,

@@ -287,7 +287,15 @@ fn online_refiner_grows_a_bounded_aggregate_and_keeps_one_box_per_track() {
         (b.length_m - 4.5).abs() < 0.3 && (b.width_m - 1.8).abs() < 0.1,
         "{b:?}"
     );
-    assert!(online.max_aggregate_len() <= params.online_max_aggregate_points);
+    // Capped at each refit, at most twice the cap and one instance in between.
+    let largest_instance = frames
+        .iter()
+        .map(|f| f.objects[0].points.len())
+        .max()
+        .unwrap();
+    assert!(
+        online.max_aggregate_len() <= 2 * params.online_max_aggregate_points + largest_instance
+    );
     // A track that is no longer reported loses its state.
     online.update(frames.len() as i64 * FRAME_NS, &[], &[]);
     assert_eq!(online.num_tracks(), 0);
