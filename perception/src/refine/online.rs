@@ -22,8 +22,12 @@
 //!   a track may still be modulo pi (each then follows the track's last box, so the direction
 //!   does not flip between frames);
 //! - the velocity is not smoothed over later frames, and a stationary object is `vehicle.stopped`
-//!   only once it has been seen moving: a car that has waited at a red light since its track
-//!   began is `vehicle.parked` until it drives off;
+//!   once it has been seen moving or stands in a lane where traffic has flowed so far: a car
+//!   that has waited at a red light since its track began, in a lane nobody drove yet, is
+//!   `vehicle.parked` until it drives off;
+//! - a track whose heading is not resolved takes its direction from the traffic seen so far (the
+//!   moving boxes of the resolved tracks up to this frame), so it may turn once when traffic first
+//!   passes beside it;
 //! - a stationary object's box is the running mean of its poses since it stopped (stable, but it
 //!   moves slightly while the mean settles), not one pose for the whole stretch;
 //! - the first `min_hits - 1` frames of a track (before the tracker confirms it) get no box, and no
@@ -40,6 +44,7 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{Instance, bev_of, fit_aggregate, instance_box_pose};
+use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
 /// Nanoseconds per second.
@@ -69,6 +74,8 @@ struct OnlineTrack {
 pub struct OnlineRefiner {
     params: RefineParams,
     tracks: BTreeMap<u32, OnlineTrack>,
+    /// The moving boxes of resolved tracks so far ([`TrafficField`]).
+    traffic: TrafficField,
 }
 
 impl OnlineRefiner {
@@ -78,6 +85,7 @@ impl OnlineRefiner {
         Ok(Self {
             params,
             tracks: BTreeMap::new(),
+            traffic: TrafficField::new(),
         })
     }
 
@@ -133,7 +141,22 @@ impl OnlineRefiner {
             })
             .collect();
         let mut out = Vec::with_capacity(outputs.len());
-        for (id, track, boxes) in done {
+        for (id, mut track, mut boxes) in done {
+            // Resolved tracks add their traffic; the others take their direction from it.
+            let resolved = sorted
+                .iter()
+                .find(|o| o.id == id)
+                .is_some_and(|o| o.heading_resolved);
+            for b in &mut boxes {
+                if resolved {
+                    self.traffic.add_box(b, p.heading_min_speed_mps);
+                } else if p.traffic_context && self.traffic.orient_box(b) {
+                    // Later frames follow the track's last box.
+                    if let Some((_, last, _)) = track.as_mut().and_then(|t| t.last.as_mut()) {
+                        last.yaw_rad = b.yaw_rad;
+                    }
+                }
+            }
             if let Some(track) = track {
                 self.tracks.insert(id, track);
             }

@@ -645,3 +645,35 @@ fn batch_tracker_tracklets(frames: &[FrameObjects], params: TrackerParams) -> Ve
     }
     tracker.finish()
 }
+
+#[test]
+fn online_a_parked_car_turns_to_the_traffic_once_it_has_passed() {
+    // A car drives along -x at 8 m/s in the lane y = 0 (track 1, heading resolved); a car is
+    // parked at y = -3.5 (track 2), its boxes yaw 0 modulo pi.
+    let pi = std::f64::consts::PI;
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 3);
+    let mut online = OnlineRefiner::new(RefineParams::default()).unwrap();
+    let mut parked_yaws = Vec::new();
+    for k in 0..30 {
+        let mover = car(&mut rng, 25.0 - 0.8 * k as f64, 0.0, pi, 0.0);
+        let parked = car(&mut rng, 0.0, -3.5, 0.0, 0.0);
+        let mut m = output_of(1, &mover, Some(0));
+        m.bbox.yaw_rad = pi;
+        m.velocity_mps = [-8.0, 0.0, 0.0];
+        m.heading_resolved = true;
+        let mut s = output_of(2, &parked, Some(1));
+        s.velocity_mps = [0.0, 0.0, 0.0];
+        let boxes = online.update(k as i64 * FRAME_NS, &[m, s], &[mover, parked]);
+        let b = boxes.iter().find(|b| b.track_id == 2).unwrap();
+        assert_eq!(b.motion, MotionState::Parked);
+        parked_yaws.push(b.yaw_rad);
+    }
+    // At first nothing has passed; once the mover's boxes reach beside it, it faces -x for good.
+    assert!(wrap_pi(parked_yaws[0]).abs() < 0.1, "{parked_yaws:?}");
+    assert!(
+        parked_yaws[20..]
+            .iter()
+            .all(|y| wrap_pi(y - pi).abs() < 0.1),
+        "{parked_yaws:?}"
+    );
+}

@@ -16,7 +16,7 @@ use std::collections::BTreeMap;
 
 use crate::track::wrap_pi;
 
-use super::{MotionState, RefinedTrack};
+use super::{MotionState, RefinedBox, RefinedTrack};
 
 /// Grid cell, metres.
 const CELL_M: f64 = 1.0;
@@ -62,20 +62,26 @@ impl TrafficField {
             return;
         }
         for b in &track.boxes {
-            if b.motion != MotionState::Moving
-                || b.velocity_mps[0].hypot(b.velocity_mps[1]) < min_speed_mps
-            {
-                continue;
-            }
-            let key = (
-                (b.centre_m[0] / CELL_M).floor() as i64,
-                (b.centre_m[1] / CELL_M).floor() as i64,
-            );
-            let (s, c) = b.yaw_rad.sin_cos();
-            let cell = self.cells.entry(key).or_insert([0.0, 0.0]);
-            cell[0] += c;
-            cell[1] += s;
+            self.add_box(b, min_speed_mps);
         }
+    }
+
+    /// Adds one box of a track whose heading is resolved from motion, when it moves at
+    /// `min_speed_mps` or faster.
+    pub fn add_box(&mut self, b: &RefinedBox, min_speed_mps: f64) {
+        if b.motion != MotionState::Moving
+            || b.velocity_mps[0].hypot(b.velocity_mps[1]) < min_speed_mps
+        {
+            return;
+        }
+        let key = (
+            (b.centre_m[0] / CELL_M).floor() as i64,
+            (b.centre_m[1] / CELL_M).floor() as i64,
+        );
+        let (s, c) = b.yaw_rad.sin_cos();
+        let cell = self.cells.entry(key).or_insert([0.0, 0.0]);
+        cell[0] += c;
+        cell[1] += s;
     }
 
     /// Moving boxes in the field.
@@ -108,13 +114,47 @@ impl TrafficField {
             s2 += (2.0 * b.yaw_rad).sin();
             c2 += (2.0 * b.yaw_rad).cos();
         }
-        let axis = 0.5 * s2.atan2(c2);
+        let Some((facing, in_lane)) = self.direction_at([cx, cy], 0.5 * s2.atan2(c2)) else {
+            return false;
+        };
+        let mut turned = false;
+        for b in &mut track.boxes {
+            turned |= face(b, facing, in_lane);
+        }
+        turned
+    }
+
+    /// [`Self::orient`] for one box of a track whose heading is not resolved (online): returns
+    /// whether it was turned.
+    pub fn orient_box(&self, b: &mut RefinedBox) -> bool {
+        match self.direction_at([b.centre_m[0], b.centre_m[1]], b.yaw_rad) {
+            Some((facing, in_lane)) => face(b, facing, in_lane),
+            None => false,
+        }
+    }
+
+    /// The direction an object at `centre` with its axis along `axis` (modulo pi) faces by the
+    /// traffic, and whether it stands in a running lane; `None` when the traffic does not say.
+    fn direction_at(&self, centre: [f64; 2], axis: f64) -> Option<(f64, bool)> {
         let (sa, ca) = axis.sin_cos();
         let reach = DIRECTION_SIGMA_M * DIRECTION_CUTOFF_SIGMAS;
+        // The cells of a box around the query (the lane reach along any axis, and the side reach).
+        let r = LANE_REACH_M.hypot(reach);
+        let (i0, i1) = (
+            ((centre[0] - r) / CELL_M).floor() as i64,
+            ((centre[0] + r) / CELL_M).floor() as i64,
+        );
+        let (j0, j1) = (
+            ((centre[1] - r) / CELL_M).floor() as i64,
+            ((centre[1] + r) / CELL_M).floor() as i64,
+        );
         let (mut beside, mut beside_total, mut lane, mut lane_total) = (0.0, 0.0, 0.0, 0.0);
-        for (&(i, j), v) in &self.cells {
-            let px = (i as f64 + 0.5) * CELL_M - cx;
-            let py = (j as f64 + 0.5) * CELL_M - cy;
+        for (&(i, j), v) in self.cells.range((i0, j0)..=(i1, j1)) {
+            if j < j0 || j > j1 {
+                continue;
+            }
+            let px = (i as f64 + 0.5) * CELL_M - centre[0];
+            let py = (j as f64 + 0.5) * CELL_M - centre[1];
             let count = v[0].hypot(v[1]);
             if count <= 0.0 {
                 continue;
@@ -147,7 +187,7 @@ impl TrafficField {
         } else if decided(beside, beside_total, MIN_DIRECTION_VOTE) {
             beside
         } else {
-            return false;
+            return None;
         };
         // The object faces +axis when the traffic does.
         let facing = if vote > 0.0 {
@@ -155,24 +195,26 @@ impl TrafficField {
         } else {
             wrap_pi(axis + std::f64::consts::PI)
         };
-        let mut turned = false;
-        for b in &mut track.boxes {
-            if wrap_pi(b.yaw_rad - facing).abs() > std::f64::consts::FRAC_PI_2 {
-                b.yaw_rad = wrap_pi(b.yaw_rad + std::f64::consts::PI);
-                turned = true;
-            }
-            if in_lane && b.motion == MotionState::Parked {
-                b.motion = MotionState::Stopped;
-            }
-        }
-        turned
+        Some((facing, in_lane))
     }
+}
+
+/// Turns `b` to face `facing` (within pi/2), and makes it stopped if parked `in_lane`; returns
+/// whether it was turned.
+fn face(b: &mut RefinedBox, facing: f64, in_lane: bool) -> bool {
+    let turn = wrap_pi(b.yaw_rad - facing).abs() > std::f64::consts::FRAC_PI_2;
+    if turn {
+        b.yaw_rad = wrap_pi(b.yaw_rad + std::f64::consts::PI);
+    }
+    if in_lane && b.motion == MotionState::Parked {
+        b.motion = MotionState::Stopped;
+    }
+    turn
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::refine::RefinedBox;
 
     fn track(id: u32, boxes: Vec<RefinedBox>, resolved: bool) -> RefinedTrack {
         RefinedTrack {
