@@ -3,11 +3,10 @@
 //! - `track_and_online_refine_50_objects`: the tracker plus online refinement with 50 tracked
 //!   vehicles (budget: 10 ms per frame; the tracker alone is about 0.8 ms). Each vehicle is a
 //!   4.5 x 1.8 x 1.5 m box seen as an L (two sides and the roof) with range noise, ~400 points,
-//!   moving at up to 10 m/s; tracks and aggregates are warmed up over 30 frames. The tracks were
-//!   born together, so all 50 refit their box in the same one of every `online_refit_every` (3)
-//!   frames: `.../frame_{0,1,2}` time each frame of one such cycle, and `.../cycle_mean` the
-//!   mean per frame over the cycle (what a live node spends on average, its tracks' refits
-//!   spread over the frames).
+//!   moving at up to 10 m/s; tracks and aggregates are warmed up over 30 frames. Each track
+//!   refits its box every `online_refit_every` (3) frames, in turn by track id:
+//!   `.../frame_{0,1,2}` time each frame of one such cycle, and `.../cycle_mean` the mean per
+//!   frame over the cycle.
 //! - `offline_refine_20s_2_lidars`: offline refinement of a 20 s (200 frames) sequence of the
 //!   default crossing (2 LiDARs), after discovery and tracking (which are not timed).
 //!
@@ -31,7 +30,8 @@ const SCENE_SEED: u64 = 51;
 const NUM_OBJECTS: usize = 50;
 /// Frames before the measured ones.
 const WARM_FRAMES: usize = 30;
-/// Measured frames: one refit cycle (`RefineParams::online_refit_every`).
+/// Measured frames: one refit cycle (`RefineParams::online_refit_every`; checked in
+/// `bench_online`).
 const CYCLE_FRAMES: usize = 3;
 /// 10 Hz.
 const FRAME_NS: i64 = 100_000_000;
@@ -130,6 +130,11 @@ fn detections(objects: &[DiscoveredObject]) -> Vec<Detection> {
 }
 
 fn bench_online(c: &mut Criterion) {
+    assert_eq!(
+        RefineParams::default().online_refit_every as usize,
+        CYCLE_FRAMES,
+        "the measured cycle is one refit cycle"
+    );
     let frames = synthetic_frames();
     let mut tracker = Tracker::new(TrackerParams::default()).expect("valid params");
     let mut online = OnlineRefiner::new(RefineParams::default()).expect("valid params");

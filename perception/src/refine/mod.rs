@@ -7,8 +7,11 @@
 //! Tracklet + its DiscoveredObjects ─► instance points in the box frame (centre, yaw)
 //!   ─► ICP (BEV: x, y, yaw) of every instance to the largest one ─► aggregate (voxel grid)
 //!   ─► L-shape fit of the aggregate: ONE (l, w, h) ─► per instance: pose from the ICP transform,
-//!      re-solved with the size fixed ─► heading from motion, stationary stretches: one pose
-//!   ─► velocity from the refined centres ─► coasting frames interpolated ─► score
+//!      re-solved with the size fixed ─► velocity from a robust line through the refined
+//!      centres (outlying centres pulled onto it) ─► heading from sustained motion ─► stationary
+//!      stretches: one pose ─► coasting frames interpolated ─► score, motion attribute
+//! all tracklets ─► the tracklets that never move: direction (and stopped / parked) from the
+//!      traffic of the others (TrafficField)
 //! ```
 //!
 //! Two flavours:
@@ -50,7 +53,7 @@ pub enum VelocitySource {
     /// The tracker's Kalman velocity of the frame.
     Kalman,
     /// A robust (Theil-Sen) line through the refined centres of the matched instances within
-    /// `half_window` frames on each side (centred differences with smoothing).
+    /// `half_window` frames on each side (the frame's own included): its slope.
     Centred {
         /// Frames on each side, >= 1.
         half_window: usize,
@@ -94,7 +97,7 @@ pub struct RefineParams {
     /// Points of an aggregate at most (voxel side grows to hold it).
     pub max_aggregate_points: usize,
     /// Points of an online track's aggregate after each refit (between refits it grows to at
-    /// most twice this; bounds the per-frame cost).
+    /// most twice this plus one instance; bounds the per-frame cost).
     pub online_max_aggregate_points: usize,
     /// An online track's box is refitted to its aggregate every this many aligned instances
     /// (1: every frame), >= 1.
@@ -128,12 +131,16 @@ pub struct RefineParams {
     /// 0.159, Theil-Sen over 3 / 5 frames 0.129 / 0.098).
     pub velocity: VelocitySource,
     /// Offline, with `VelocitySource::Centred`: a refined centre farther than this from the
-    /// robust line through its neighbours' centres is moved onto the line, metres; `None`: never.
-    /// The ICP can slide a partly seen instance along its object by a metre or more.
+    /// robust line through the centres around it (its own included; at least `half_window + 2`
+    /// of them, so not at a tracklet's first and last frames) is moved onto the line, metres;
+    /// `None`: never. The ICP can slide a partly seen instance along its object by a metre or
+    /// more. The default 0.3 m assumes about 10 Hz (the window spans 1 s).
     pub trajectory_outlier_m: Option<f64>,
     /// Frames faster than this (refined-centre velocity) take their heading from the motion, m/s.
     pub heading_min_speed_mps: f64,
-    /// ... when they are part of a run of at least this many such frames (offline), >= 1.
+    /// ... when they are part of a run of at least this many such frames (offline), >= 1. The
+    /// same run length at `stationary_speed_mps` makes an object one that has moved
+    /// ([`MotionState`], offline and online).
     pub heading_min_moving_frames: usize,
     /// Frames slower than this are stationary (a run of them gets one pose) and their labels
     /// `vehicle.stopped` or `vehicle.parked`, m/s. Default 0.3 (the robust velocity allows it: on
@@ -141,9 +148,9 @@ pub struct RefineParams {
     pub stationary_speed_mps: f64,
     /// Shortest stationary run given one pose, frames.
     pub min_stationary_frames: usize,
-    /// Offline: tracklets that never move take their direction from the traffic of the resolved
-    /// tracklets beside them, and are `vehicle.stopped` when they stand in a running lane
-    /// ([`TrafficField`]).
+    /// Tracks whose heading is not resolved from motion take their direction from the traffic of
+    /// the resolved ones beside them, and are `vehicle.stopped` when they stand in a running lane
+    /// ([`TrafficField`]): offline from the whole recording, online from the frames so far.
     pub traffic_context: bool,
     /// Whether coasting frames (no detection) between two matched ones are interpolated offline.
     pub fill_coasting: bool,

@@ -1,5 +1,7 @@
 //! Offline refinement of whole tracklets (non-causal; the labels).
 
+use std::collections::VecDeque;
+
 use crate::boxfit::{LShapeParams, fit_l_shape};
 use crate::discovery::DiscoveredObject;
 use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
@@ -15,6 +17,8 @@ use super::{
 
 /// Nanoseconds per second.
 const NS_PER_S: f64 = 1e9;
+/// Frames whose mean direction an unresolved frame's heading follows.
+const HEADING_MEMORY: usize = 5;
 /// The growing aggregate's ICP target is rebuilt after every this many added instances (and
 /// after each of the first ones).
 const GROWING_TARGET_EVERY: usize = 5;
@@ -395,9 +399,7 @@ pub fn refine_offline(
         for t in &out {
             field.add_track(t, params.heading_min_speed_mps);
         }
-        for t in &mut out {
-            field.orient(t);
-        }
+        field.orient_all(&mut out);
     }
     Ok(out)
 }
@@ -681,22 +683,29 @@ fn refine_tracklet(
         .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
         .collect();
     let resolved = !moving.is_empty();
-    // Unresolved (no sustained motion): the heading is only known modulo pi; each frame follows the one before, so
-    // the direction is at least the same all along the tracklet (a yaw near +-pi/2 wrapped into
-    // (-pi/2, pi/2] would flip between frames).
-    let mut previous_yaw: Option<f64> = None;
+    // Unresolved (no sustained motion): the heading is only known modulo pi; each frame follows
+    // the mean direction of the frames before it (the last `HEADING_MEMORY`), so the direction is
+    // the same all along the tracklet (a yaw near +-pi/2 wrapped into (-pi/2, pi/2] would flip
+    // between frames) and one frame whose fit is off by a right angle does not turn the rest.
+    let mut recent: VecDeque<f64> = VecDeque::with_capacity(HEADING_MEMORY);
     for (k, slot) in slots.iter_mut().enumerate() {
         let Some(pose) = slot.pose.as_mut() else {
             continue;
         };
+        let (rs, rc) = recent
+            .iter()
+            .fold((0.0, 0.0), |(s, c), y| (s + y.sin(), c + y.cos()));
         let reference_yaw = moving
             .iter()
             .min_by_key(|m| m.0.abs_diff(k))
             .map(|m| m.1)
-            .or(previous_yaw)
+            .or((rs != 0.0 || rc != 0.0).then(|| rs.atan2(rc)))
             .unwrap_or(pose.yaw_rad);
         pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, reference_yaw));
-        previous_yaw = Some(pose.yaw_rad);
+        if recent.len() == HEADING_MEMORY {
+            recent.pop_front();
+        }
+        recent.push_back(pose.yaw_rad);
     }
 
     // 7. Stationary stretches: one pose each.

@@ -17,7 +17,7 @@
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
-//! - the velocity is the tracker's Kalman velocity (causal), not centred differences;
+//! - the velocity is the tracker's Kalman velocity (causal), not a line through refined centres;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the track's last box, so the direction
 //!   does not flip between frames);
@@ -49,6 +49,8 @@ use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
 /// Nanoseconds per second.
 const NS_PER_S: f64 = 1e9;
+/// Per-frame decay of [`OnlineTrack::heading`].
+const HEADING_DECAY: f64 = 0.7;
 
 #[derive(Debug, Clone)]
 struct OnlineTrack {
@@ -67,6 +69,23 @@ struct OnlineTrack {
     /// Whether a run of `heading_min_moving_frames` fast frames has been seen (see
     /// [`MotionState`]).
     moved: bool,
+    /// Decaying sum of the unit heading vectors of the track's boxes: an unresolved frame follows
+    /// its direction (one frame off by a right angle does not turn the rest).
+    heading: [f64; 2],
+    /// Centre of the track's first refined box, site frame.
+    first_centre: Option<[f64; 2]>,
+}
+
+impl OnlineTrack {
+    /// How far the track's last box is from its first along the heading `yaw_rad`, metres.
+    fn travelled_along(&self, yaw_rad: f64) -> f64 {
+        match (self.first_centre, self.last) {
+            (Some(a), Some((_, b, _))) => {
+                (b.x_m - a[0]) * yaw_rad.cos() + (b.y_m - a[1]) * yaw_rad.sin()
+            }
+            _ => 0.0,
+        }
+    }
 }
 
 /// The causal refiner; feed it the tracker's outputs and the frame's objects every frame.
@@ -128,7 +147,7 @@ impl OnlineRefiner {
             .map(|group| (group, group.first().and_then(|o| previous.remove(&o.id))))
             .collect();
         drop(previous);
-        let done: Vec<(u32, Option<OnlineTrack>, Vec<RefinedBox>)> = work
+        let done: Vec<(u32, bool, Option<OnlineTrack>, Vec<RefinedBox>)> = work
             .into_par_iter()
             .map(|(group, mut track)| {
                 let mut boxes = Vec::with_capacity(group.len());
@@ -137,24 +156,24 @@ impl OnlineRefiner {
                     track = next;
                     boxes.extend(refined);
                 }
-                (group.first().map_or(0, |o| o.id), track, boxes)
+                let resolved = group.last().is_some_and(|o| o.heading_resolved);
+                (group.first().map_or(0, |o| o.id), resolved, track, boxes)
             })
             .collect();
         let mut out = Vec::with_capacity(outputs.len());
-        for (id, mut track, mut boxes) in done {
+        for (id, resolved, mut track, mut boxes) in done {
             // Resolved tracks add their traffic; the others take their direction from it.
-            let resolved = sorted
-                .iter()
-                .find(|o| o.id == id)
-                .is_some_and(|o| o.heading_resolved);
-            for b in &mut boxes {
+            for b in boxes.iter_mut().filter(|_| p.traffic_context) {
                 if resolved {
                     self.traffic.add_box(b, p.heading_min_speed_mps);
-                } else if p.traffic_context && self.traffic.orient_box(b) {
-                    // Later frames follow the track's last box.
-                    if let Some((_, last, _)) = track.as_mut().and_then(|t| t.last.as_mut()) {
+                } else if let Some(t) = track.as_mut()
+                    && self.traffic.orient_box(b, t.travelled_along(b.yaw_rad))
+                {
+                    // Later frames follow the turned box.
+                    if let Some((_, last, _)) = t.last.as_mut() {
                         last.yaw_rad = b.yaw_rad;
                     }
+                    t.heading = [b.yaw_rad.cos(), b.yaw_rad.sin()];
                 }
             }
             if let Some(track) = track {
@@ -178,7 +197,7 @@ fn step_track(
     // follows the track's last box (the tracker's yaw is then modulo pi in (-pi/2, pi/2], and
     // near +-pi/2 it would flip the box between frames).
     let resolved = o.heading_resolved;
-    let heading = |last_yaw: Option<f64>| match last_yaw {
+    let reference = |followed: Option<f64>| match followed {
         Some(y) if !resolved => y,
         _ => o.bbox.yaw_rad,
     };
@@ -201,7 +220,7 @@ fn step_track(
                 length_m: s[0],
                 width_m: s[1],
                 height_m: s[2],
-                yaw_rad: wrap_pi(align_yaw(pose.yaw_rad, heading(Some(pose.yaw_rad)))),
+                yaw_rad: wrap_pi(align_yaw(pose.yaw_rad, reference(Some(pose.yaw_rad)))),
                 velocity_mps,
                 score: o.score * p.interpolated_score_factor,
                 num_points: 0,
@@ -240,6 +259,8 @@ fn step_track(
                 still: None,
                 fast_run: 0,
                 moved: false,
+                heading: [0.0, 0.0],
+                first_centre: None,
             }
         }
     };
@@ -272,7 +293,10 @@ fn step_track(
             // The target and the box follow the aggregate every few instances; the aggregate is
             // re-capped for them (or when it doubles), not on every instance. Tracks refit in
             // turn (offset by their id), so tracks born together do not all refit in one frame.
-            let refit = (track.aligned + o.id).is_multiple_of(p.online_refit_every.max(1));
+            let refit = track
+                .aligned
+                .wrapping_add(o.id)
+                .is_multiple_of(p.online_refit_every.max(1));
             if refit || track.aggregate.len() > 2 * p.online_max_aggregate_points {
                 track.aggregate =
                     cap_points(&track.aggregate, p.voxel_m, p.online_max_aggregate_points);
@@ -301,8 +325,8 @@ fn step_track(
         p.resolve_pose,
         &p.online_pose,
     );
-    let last_yaw = track.last.map(|(_, last, _)| last.yaw_rad);
-    pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, heading(last_yaw)));
+    let followed = (track.heading != [0.0, 0.0]).then(|| track.heading[1].atan2(track.heading[0]));
+    pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, reference(followed)));
     let mut z = inst.ground_z_m + 0.5 * size[2];
     let mut v = velocity_mps;
     if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
@@ -322,6 +346,11 @@ fn step_track(
         track.still = None;
     }
     track.last = Some((stamp_ns, pose, z));
+    track.first_centre.get_or_insert([pose.x_m, pose.y_m]);
+    track.heading = [
+        HEADING_DECAY * track.heading[0] + pose.yaw_rad.cos(),
+        HEADING_DECAY * track.heading[1] + pose.yaw_rad.sin(),
+    ];
     let score = tracklet_score(
         track.score_sum / f64::from(track.hits),
         o.hits,

@@ -45,9 +45,10 @@ pub struct FrameLabels {
 /// labeler keeps the frames a live track's history reaches back to, and of each kept frame only
 /// the objects some track matched (the others' points are dropped, their slots stay so detection
 /// indices hold): memory follows the longest live track, not the bag. The refined tracks equal
-/// [`refine_offline`] over [`Tracker::finish`]'s tracklets, in the order the tracks end; with
-/// `traffic_context`, the tracks that never move wait (as boxes, without their points) for
-/// [`Labeler::finish`], where the traffic of the whole recording orients them.
+/// [`refine_offline`] over [`Tracker::finish`]'s tracklets; they come out in the order the
+/// tracks end, except that with `traffic_context` the tracks whose heading is not resolved wait
+/// (as boxes, without their points) for [`Labeler::finish`], where the traffic of the whole
+/// recording orients them.
 #[derive(Debug, Clone)]
 pub struct Labeler {
     tracker: Tracker,
@@ -165,10 +166,8 @@ impl Labeler {
         let mut out = release(&params, refined, &mut self.traffic, &mut self.unresolved);
         let mut waiting = self.unresolved;
         waiting.sort_by_key(|t| t.track_id);
-        for mut t in waiting {
-            self.traffic.orient(&mut t);
-            out.push(t);
-        }
+        self.traffic.orient_all(&mut waiting);
+        out.extend(waiting);
         Ok((tracklets, out))
     }
 }

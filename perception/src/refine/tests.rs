@@ -337,17 +337,9 @@ fn streaming_labeler_matches_batch_refinement_and_bounds_its_buffer() {
         },
     )
     .unwrap();
-    let mut batch_tracker = Tracker::new(tracker).unwrap();
     let mut streamed = Vec::new();
     let mut max_buffered = 0;
     for f in &frames {
-        let dets: Vec<Detection> = f
-            .objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| Detection::from_discovered(o, i))
-            .collect();
-        batch_tracker.update(f.stamp_ns, &dets).unwrap();
         let out = labeler.push(f.stamp_ns, f.objects.clone()).unwrap();
         streamed.extend(out.offline);
         max_buffered = max_buffered.max(labeler.buffered_frames());
@@ -355,7 +347,8 @@ fn streaming_labeler_matches_batch_refinement_and_bounds_its_buffer() {
     let (_, rest) = labeler.finish().unwrap();
     streamed.extend(rest);
     streamed.sort_by_key(|t| t.track_id);
-    let batch = refine_offline(&batch_tracker.finish(), &frames, &refine).unwrap();
+    let batch =
+        refine_offline(&batch_tracker_tracklets(&frames, tracker), &frames, &refine).unwrap();
     assert_eq!(batch.len(), 20, "one track per car");
     assert_eq!(streamed, batch);
     // A car is tracked for 15 frames and coasts until max_age_s: the buffer holds a few tracks'
@@ -585,22 +578,15 @@ fn a_parked_car_faces_with_the_traffic_beside_it_streamed_as_batch() {
         },
     )
     .unwrap();
-    let mut batch_tracker = Tracker::new(tracker).unwrap();
     let mut streamed = Vec::new();
     for f in &frames {
-        let dets: Vec<Detection> = f
-            .objects
-            .iter()
-            .enumerate()
-            .map(|(i, o)| Detection::from_discovered(o, i))
-            .collect();
-        batch_tracker.update(f.stamp_ns, &dets).unwrap();
         streamed.extend(labeler.push(f.stamp_ns, f.objects.clone()).unwrap().offline);
     }
     let (_, rest) = labeler.finish().unwrap();
     streamed.extend(rest);
     streamed.sort_by_key(|t| t.track_id);
-    let batch = refine_offline(&batch_tracker.finish(), &frames, &refine).unwrap();
+    let batch =
+        refine_offline(&batch_tracker_tracklets(&frames, tracker), &frames, &refine).unwrap();
     assert_eq!(streamed, batch);
     let parked: Vec<&RefinedTrack> = batch.iter().filter(|t| !t.heading_resolved).collect();
     assert_eq!(parked.len(), 1, "{batch:?}");

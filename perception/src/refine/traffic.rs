@@ -20,6 +20,12 @@ use super::{MotionState, RefinedBox, RefinedTrack};
 
 /// Grid cell, metres.
 const CELL_M: f64 = 1.0;
+/// A unit vector's length in the field's fixed point.
+const FIXED_ONE: f64 = (1u64 << 30) as f64;
+/// A track that has travelled at least this far along its axis (first box to last) faces the way
+/// it went, whatever the traffic says, metres (a slow mover, never fast enough for long enough to
+/// resolve its heading; a parked car's jitter nets out well below this).
+const OWN_TRAVEL_MIN_M: f64 = 1.0;
 /// Gaussian weight of traffic by its distance sideways from the object's axis for the direction
 /// vote, metres (the lane beside, 3.5 m off, weighs 0.22; the lane beyond it, 7 m off, 0.002),
 /// within `LANE_REACH_M` ahead or behind ...
@@ -42,11 +48,12 @@ const LANE_REACH_M: f64 = 20.0;
 const MIN_LANE_BOXES: f64 = 5.0;
 
 /// Moving traffic on a BEV grid: per cell the sum of the unit heading vectors of the moving boxes
-/// whose centre fell in it (ordered cells: the votes are summed in one order, so labels are
-/// reproducible to the bit).
+/// whose centre fell in it, in fixed point (so the field is the same to the bit whatever order
+/// the tracks are added in: streamed and batch refinement agree), and ordered cells (the votes
+/// are summed in one order).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct TrafficField {
-    cells: BTreeMap<(i64, i64), [f64; 2]>,
+    cells: BTreeMap<(i64, i64), [i64; 2]>,
 }
 
 impl TrafficField {
@@ -79,17 +86,19 @@ impl TrafficField {
             (b.centre_m[1] / CELL_M).floor() as i64,
         );
         let (s, c) = b.yaw_rad.sin_cos();
-        let cell = self.cells.entry(key).or_insert([0.0, 0.0]);
-        cell[0] += c;
-        cell[1] += s;
+        let cell = self.cells.entry(key).or_insert([0, 0]);
+        cell[0] += (c * FIXED_ONE).round() as i64;
+        cell[1] += (s * FIXED_ONE).round() as i64;
     }
 
-    /// Moving boxes in the field.
+    /// The net traffic in the field, in boxes (per cell the length of the summed heading
+    /// vectors: boxes heading opposite ways in one cell cancel).
     pub fn len(&self) -> usize {
         self.cells
             .values()
-            .map(|v| v[0].hypot(v[1]).round() as usize)
-            .sum()
+            .map(|v| (v[0] as f64).hypot(v[1] as f64) / FIXED_ONE)
+            .sum::<f64>()
+            .round() as usize
     }
 
     /// Whether the field holds no traffic.
@@ -114,7 +123,12 @@ impl TrafficField {
             s2 += (2.0 * b.yaw_rad).sin();
             c2 += (2.0 * b.yaw_rad).cos();
         }
-        let Some((facing, in_lane)) = self.direction_at([cx, cy], 0.5 * s2.atan2(c2)) else {
+        let axis = 0.5 * s2.atan2(c2);
+        let (sa, ca) = axis.sin_cos();
+        let (first, last) = (&track.boxes[0], &track.boxes[track.boxes.len() - 1]);
+        let travelled_m = (last.centre_m[0] - first.centre_m[0]) * ca
+            + (last.centre_m[1] - first.centre_m[1]) * sa;
+        let Some((facing, in_lane)) = self.decide([cx, cy], axis, travelled_m) else {
             return false;
         };
         let mut turned = false;
@@ -124,13 +138,41 @@ impl TrafficField {
         turned
     }
 
-    /// [`Self::orient`] for one box of a track whose heading is not resolved (online): returns
-    /// whether it was turned.
-    pub fn orient_box(&self, b: &mut RefinedBox) -> bool {
-        match self.direction_at([b.centre_m[0], b.centre_m[1]], b.yaw_rad) {
+    /// [`Self::orient`] for every unresolved track of `tracks`.
+    pub fn orient_all(&self, tracks: &mut [RefinedTrack]) {
+        for t in tracks.iter_mut() {
+            self.orient(t);
+        }
+    }
+
+    /// [`Self::orient`] for one box of a track whose heading is not resolved (online), which has
+    /// travelled `travelled_m` along the box's heading since it was first seen: returns whether
+    /// the box was turned.
+    pub fn orient_box(&self, b: &mut RefinedBox, travelled_m: f64) -> bool {
+        match self.decide([b.centre_m[0], b.centre_m[1]], b.yaw_rad, travelled_m) {
             Some((facing, in_lane)) => face(b, facing, in_lane),
             None => false,
         }
+    }
+
+    /// The direction an object at `centre` with its axis along `axis` faces, and whether it
+    /// stands in a running lane: the way it travelled when it went `OWN_TRAVEL_MIN_M` or more
+    /// along its axis (then in a lane only when the lane flows that way), else the traffic's
+    /// ([`Self::direction_at`]).
+    fn decide(&self, centre: [f64; 2], axis: f64, travelled_m: f64) -> Option<(f64, bool)> {
+        let traffic = self.direction_at(centre, axis);
+        if travelled_m.abs() < OWN_TRAVEL_MIN_M {
+            return traffic;
+        }
+        let facing = if travelled_m > 0.0 {
+            axis
+        } else {
+            wrap_pi(axis + std::f64::consts::PI)
+        };
+        let in_lane = traffic.is_some_and(|(f, lane)| {
+            lane && wrap_pi(f - facing).abs() < std::f64::consts::FRAC_PI_2
+        });
+        Some((facing, in_lane))
     }
 
     /// The direction an object at `centre` with its axis along `axis` (modulo pi) faces by the
@@ -155,6 +197,7 @@ impl TrafficField {
             }
             let px = (i as f64 + 0.5) * CELL_M - centre[0];
             let py = (j as f64 + 0.5) * CELL_M - centre[1];
+            let v = [v[0] as f64 / FIXED_ONE, v[1] as f64 / FIXED_ONE];
             let count = v[0].hypot(v[1]);
             if count <= 0.0 {
                 continue;
@@ -323,5 +366,58 @@ mod tests {
         let mut resolved = track(6, own.clone(), true);
         assert!(!field.orient(&mut resolved));
         assert_eq!(resolved.boxes, own);
+    }
+
+    #[test]
+    fn the_field_does_not_depend_on_the_order_tracks_are_added_in() {
+        let mk = |id: u32, y: f64, yaw: f64| {
+            let boxes = (0..50)
+                .map(|k| {
+                    bx(
+                        0.37 * k as f64,
+                        y,
+                        yaw + 0.001 * k as f64,
+                        [5.0, 0.0],
+                        MotionState::Moving,
+                    )
+                })
+                .collect();
+            track(id, boxes, true)
+        };
+        let tracks = [mk(1, 0.3, 0.1), mk(2, 0.4, 0.2), mk(3, 0.2, -0.3)];
+        let mut a = TrafficField::new();
+        let mut b = TrafficField::new();
+        for t in &tracks {
+            a.add_track(t, 1.5);
+        }
+        for t in tracks.iter().rev() {
+            b.add_track(t, 1.5);
+        }
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn a_slow_mover_faces_the_way_it_went_not_the_traffic() {
+        let field = westbound();
+        // Creeps 3 m east along y = 5.3 (too slow to resolve), against the traffic beside it.
+        let boxes = (0..30)
+            .map(|k| {
+                bx(
+                    30.0 + 0.1 * k as f64,
+                    5.3,
+                    0.0,
+                    [1.0, 0.0],
+                    MotionState::Moving,
+                )
+            })
+            .collect();
+        let mut t = track(7, boxes, false);
+        assert!(!field.orient(&mut t));
+        assert!(t.boxes.iter().all(|b| b.yaw_rad.abs() < 1e-9));
+        // The same box online, with its travel so far.
+        let mut b = t.boxes[29];
+        b.yaw_rad = std::f64::consts::PI;
+        assert!(field.orient_box(&mut b, -2.9));
+        assert!(b.yaw_rad.abs() < 1e-9, "{b:?}");
     }
 }
