@@ -19,8 +19,8 @@
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
 //! - the velocity is the tracker's Kalman velocity (causal), not a line through refined centres;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
-//!   a track may still be modulo pi (each then follows the track's last box, so the direction
-//!   does not flip between frames);
+//!   a track may still be modulo pi (each then follows the mean direction of the track's recent
+//!   boxes, so it does not flip between frames);
 //! - the velocity is not smoothed over later frames, and a stationary object is `vehicle.stopped`
 //!   once it has been seen moving or stands in a lane where traffic has flowed so far: a car
 //!   that has waited at a red light since its track began, in a lane nobody drove yet, is
@@ -163,17 +163,19 @@ impl OnlineRefiner {
         let mut out = Vec::with_capacity(outputs.len());
         for (id, resolved, mut track, mut boxes) in done {
             // Resolved tracks add their traffic; the others take their direction from it.
-            for b in boxes.iter_mut().filter(|_| p.traffic_context) {
-                if resolved {
-                    self.traffic.add_box(b, p.heading_min_speed_mps);
-                } else if let Some(t) = track.as_mut()
-                    && self.traffic.orient_box(b, t.travelled_along(b.yaw_rad))
-                {
-                    // Later frames follow the turned box.
-                    if let Some((_, last, _)) = t.last.as_mut() {
-                        last.yaw_rad = b.yaw_rad;
+            if p.traffic_context {
+                for b in &mut boxes {
+                    if resolved {
+                        self.traffic.add_box(b, p.heading_min_speed_mps);
+                    } else if let Some(t) = track.as_mut()
+                        && self.traffic.orient_box(b, t.travelled_along(b.yaw_rad))
+                    {
+                        // Later frames follow the turned box.
+                        if let Some((_, last, _)) = t.last.as_mut() {
+                            last.yaw_rad = b.yaw_rad;
+                        }
+                        t.heading = [b.yaw_rad.cos(), b.yaw_rad.sin()];
                     }
-                    t.heading = [b.yaw_rad.cos(), b.yaw_rad.sin()];
                 }
             }
             if let Some(track) = track {

@@ -328,25 +328,7 @@ fn streaming_labeler_matches_batch_refinement_and_bounds_its_buffer() {
     let frames = passing_cars(200);
     let tracker = TrackerParams::default();
     let refine = RefineParams::default();
-    let mut labeler = Labeler::new(
-        tracker,
-        refine,
-        LabelStages {
-            online: false,
-            offline: true,
-        },
-    )
-    .unwrap();
-    let mut streamed = Vec::new();
-    let mut max_buffered = 0;
-    for f in &frames {
-        let out = labeler.push(f.stamp_ns, f.objects.clone()).unwrap();
-        streamed.extend(out.offline);
-        max_buffered = max_buffered.max(labeler.buffered_frames());
-    }
-    let (_, rest) = labeler.finish().unwrap();
-    streamed.extend(rest);
-    streamed.sort_by_key(|t| t.track_id);
+    let (streamed, max_buffered) = stream_offline(&frames, tracker, refine);
     let batch =
         refine_offline(&batch_tracker_tracklets(&frames, tracker), &frames, &refine).unwrap();
     assert_eq!(batch.len(), 20, "one track per car");
@@ -569,22 +551,7 @@ fn a_parked_car_faces_with_the_traffic_beside_it_streamed_as_batch() {
     }
     let tracker = TrackerParams::default();
     let refine = RefineParams::default();
-    let mut labeler = Labeler::new(
-        tracker,
-        refine,
-        LabelStages {
-            online: false,
-            offline: true,
-        },
-    )
-    .unwrap();
-    let mut streamed = Vec::new();
-    for f in &frames {
-        streamed.extend(labeler.push(f.stamp_ns, f.objects.clone()).unwrap().offline);
-    }
-    let (_, rest) = labeler.finish().unwrap();
-    streamed.extend(rest);
-    streamed.sort_by_key(|t| t.track_id);
+    let (streamed, _) = stream_offline(&frames, tracker, refine);
     let batch =
         refine_offline(&batch_tracker_tracklets(&frames, tracker), &frames, &refine).unwrap();
     assert_eq!(streamed, batch);
@@ -615,6 +582,30 @@ fn a_parked_car_faces_with_the_traffic_beside_it_streamed_as_batch() {
         "{:?}",
         alone.boxes[0]
     );
+}
+
+/// The refined tracks of a streaming offline [`Labeler`] over `frames`, by track id, and the most
+/// frames it held at once.
+fn stream_offline(
+    frames: &[FrameObjects],
+    tracker: TrackerParams,
+    refine: RefineParams,
+) -> (Vec<RefinedTrack>, usize) {
+    let stages = LabelStages {
+        online: false,
+        offline: true,
+    };
+    let mut labeler = Labeler::new(tracker, refine, stages).unwrap();
+    let mut streamed = Vec::new();
+    let mut max_buffered = 0;
+    for f in frames {
+        streamed.extend(labeler.push(f.stamp_ns, f.objects.clone()).unwrap().offline);
+        max_buffered = max_buffered.max(labeler.buffered_frames());
+    }
+    let (_, rest) = labeler.finish().unwrap();
+    streamed.extend(rest);
+    streamed.sort_by_key(|t| t.track_id);
+    (streamed, max_buffered)
 }
 
 /// The tracklets of a batch tracker run over `frames`.
