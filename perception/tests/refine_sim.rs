@@ -234,9 +234,9 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
         offline.ate_m,
         disc.ate_m
     );
-    // ASE falls, by far less than the 60 % asked.
+    // ASE falls (by 37 % here; the faces of the body's slices, not of the narrower cabin).
     assert!(
-        offline.ase < disc.ase,
+        offline.ase < 0.75 * disc.ase,
         "ASE {} vs {}",
         offline.ase,
         disc.ase

@@ -108,9 +108,11 @@ pub struct RefineParams {
     /// up to 800 points, 19.6 ms with 300), and on the crossing of `tests/refine_sim.rs` the
     /// online row is the same to 0.001 but for NDS 0.712 -> 0.713 and AOE 0.576 -> 0.574.
     pub online_heading_points: usize,
-    /// Height of the box: this quantile of the aggregate's heights above the ground, in [0.5, 1].
-    /// Default 0.99 (the maximum sits on range noise: on the 10 s crossing, offline ASE 0.086 with
-    /// 1.0, 0.067 with 0.99).
+    /// Height of the box: the top face, the median of the aggregate's heights above the ground
+    /// within `edge_band_m` below their `height_quantile` quantile, in [0.5, 1]. Default 0.99
+    /// (the maximum sits on range noise: on the 10 s crossing, offline ASE 0.086 with 1.0, 0.067
+    /// with 0.99, when the quantile itself was the top; the band then took the demo's offline
+    /// ASE from 0.040 to 0.037).
     pub height_quantile: f64,
     /// Extents of the aggregate's box: these quantiles of the points' projections on its axes
     /// (`q` and `1 - q`; 0: min and max), in [0, 0.2).
@@ -120,6 +122,14 @@ pub struct RefineParams {
     /// crossing with `rsu label --method refined`: 0 / 0.1 / 0.2 m gave NDS 78.7 / 80.2 / 79.5 and
     /// ASE 0.085 / 0.075 / 0.110).
     pub edge_band_m: f64,
+    /// The faces of an aggregate's box come from horizontal slices this thick, each face from the
+    /// outermost slices with enough points (a cabin is narrower than the body under it; see
+    /// `offline::aggregate_faces`), metres; 0: all heights together. Default 0.4. Measured with
+    /// the top-face band, 0 -> 0.4 m: `rsu demo`'s crossing offline ASE 0.037 -> 0.024, NDS
+    /// 94.94 -> 95.06, online ASE 0.101 -> 0.085; in-process on the crossing with seeds 1-4 ASE
+    /// 0.040 / 0.042 / 0.032 / 0.077 -> 0.024 / 0.036 / 0.030 / 0.072, with the devkit's ATE up
+    /// 0.000-0.018 m (the fixed-size pose places a box side at the mean of body and cabin points).
+    pub face_slice_m: f64,
     /// Offline: each end face of the box is also placed at this quantile of the aligned
     /// instances' own extreme projections, and the more outlying estimate is kept
     /// (`offline::fit_to_instances`), in (0, 0.5]; `None`: the aggregate's faces alone (what
@@ -187,6 +197,7 @@ impl Default for RefineParams {
             height_quantile: 0.99,
             extent_quantile: 0.01,
             edge_band_m: 0.1,
+            face_slice_m: 0.4,
             instance_face_quantile: Some(0.5),
             velocity: VelocitySource::Centred { half_window: 5 },
             trajectory_outlier_m: Some(0.3),
@@ -265,6 +276,9 @@ impl RefineParams {
         }
         if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
             return bad("edge_band_m", "must be finite and non-negative");
+        }
+        if !(self.face_slice_m.is_finite() && self.face_slice_m >= 0.0) {
+            return bad("face_slice_m", "must be finite and non-negative");
         }
         if let VelocitySource::Centred { half_window: 0 } = self.velocity {
             return bad("velocity.half_window", "must be at least 1");

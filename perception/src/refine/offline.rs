@@ -24,6 +24,11 @@ const HEADING_MEMORY: usize = 5;
 const GROWING_TARGET_EVERY: usize = 5;
 /// Instances with fewer points do not place faces ([`fit_to_instances`]).
 const MIN_FACE_POINTS: usize = 10;
+/// Slices of an aggregate with fewer points do not place faces ([`aggregate_faces`]).
+const MIN_SLICE_POINTS: usize = 20;
+/// Each face of a sliced aggregate is the mean of the slices' faces within this of the
+/// outermost, metres ([`aggregate_faces`]; a car's cabin sides sit 5 cm inside its body's).
+const SLICE_FACE_TOLERANCE_M: f64 = 0.02;
 
 /// One matched instance of a track, in its own box frame.
 #[derive(Debug, Clone)]
@@ -121,74 +126,144 @@ fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)>
     if band_m <= 0.0 {
         return Some((lo, hi));
     }
-    // `values` is sorted by `quantile`.
-    let lo_band: Vec<f64> = values
-        .iter()
-        .copied()
-        .filter(|v| *v <= lo + band_m)
-        .collect();
-    let hi_band: Vec<f64> = values
-        .iter()
-        .copied()
-        .filter(|v| *v >= hi - band_m)
-        .collect();
+    // `values` is sorted by `quantile`: the band below `lo + band_m` is a prefix, the one above
+    // `hi - band_m` a suffix.
+    let lo_band = &values[..values.partition_point(|v| *v <= lo + band_m)];
+    let hi_band = &values[values.partition_point(|v| *v < hi - band_m)..];
     let median = |v: &[f64]| v.get(v.len() / 2).copied();
-    Some((median(&lo_band)?, median(&hi_band)?))
+    Some((median(lo_band)?, median(hi_band)?))
+}
+
+/// How the faces of a box are placed on its points ([`RefineParams`]' `height_quantile`,
+/// `extent_quantile`, `edge_band_m` and `face_slice_m`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct FaceParams {
+    pub height_quantile: f64,
+    pub extent_quantile: f64,
+    pub edge_band_m: f64,
+    pub slice_m: f64,
+}
+
+impl FaceParams {
+    pub fn of(p: &RefineParams) -> Self {
+        Self {
+            height_quantile: p.height_quantile,
+            extent_quantile: p.extent_quantile,
+            edge_band_m: p.edge_band_m,
+            slice_m: p.face_slice_m,
+        }
+    }
+
+    /// The top face: the `height_quantile` quantile of the heights, moved to the median of the
+    /// heights within `edge_band_m` below it (the roof's points scatter around it like a side's).
+    fn top(&self, points: &[[f32; 3]]) -> Option<f64> {
+        let mut z: Vec<f64> = points.iter().map(|p| f64::from(p[2])).collect();
+        let (_, top) = face_positions(&mut z, 1.0 - self.height_quantile, self.edge_band_m)?;
+        Some(top.max(0.1))
+    }
 }
 
 /// The box fitted to an aggregate (object frame): `object_from_box` and `[l, w, h]`. The heading
 /// comes from the L-shape search, on every k-th point when there are more than `heading_points`
-/// (0: all); the extents along it are the `extent_quantile` and `1 - extent_quantile` quantiles
-/// of all the points' projections (0: min and max), so a few stray points of a misaligned
-/// instance do not inflate the box.
+/// (0: all); the faces along and across it come from [`aggregate_faces`] (with `extent_quantile`
+/// 0 and all points searched: the L-shape's own min-max box), so a few stray points of a
+/// misaligned instance do not inflate the box; the top from [`FaceParams::top`].
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
-    height_quantile: f64,
-    extent_quantile: f64,
-    edge_band_m: f64,
+    faces: &FaceParams,
     heading_points: usize,
 ) -> Option<(Pose2, [f64; 3])> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
     let search = stride_subsample(&idx, heading_points);
     let b = fit_l_shape(points, &search, Some(0.0), &LShapeParams::default()).ok()?;
-    let mut z: Vec<f64> = points.iter().map(|p| f64::from(p[2])).collect();
-    let height = quantile(&mut z, height_quantile)?.max(0.1);
-    if extent_quantile <= 0.0 && search.len() == points.len() {
+    let height = faces.top(points)?;
+    if faces.extent_quantile <= 0.0 && search.len() == points.len() {
         return Some((
             Pose2::new(b.centre[0], b.centre[1], b.yaw),
             [b.length_m, b.width_m, height],
         ));
     }
-    // With the heading from a subset, the extents still come from every point (quantile 0: the
-    // minimum and maximum).
-    let (extent_quantile, edge_band_m) = if extent_quantile <= 0.0 {
-        (0.0, 0.0)
-    } else {
-        (extent_quantile, edge_band_m)
-    };
-    let [along, across] = aggregate_faces(points, b.yaw, extent_quantile, edge_band_m)?;
+    let [along, across] = aggregate_faces(points, b.yaw, faces)?;
     Some(box_from_faces(b.yaw, along, across, height))
 }
 
 /// The faces of `points` along and across the heading `yaw` ([`face_positions`] on each axis).
-fn aggregate_faces(
-    points: &[[f32; 3]],
-    yaw: f64,
-    extent_quantile: f64,
-    edge_band_m: f64,
-) -> Option<[(f64, f64); 2]> {
+///
+/// With `slice_m > 0` the points are cut into horizontal slices that thick, each slice with at
+/// least `MIN_SLICE_POINTS` points places its own faces, and each face is the outermost slices'
+/// (their mean within `SLICE_FACE_TOLERANCE_M` of the outermost): a vehicle's box is the
+/// envelope of its body, and its cabin is narrower and shorter than the body below it, so the
+/// band of one face over all heights mixes two surfaces and sits inside the body's. No slice
+/// with enough points: all the points together. With an `extent_quantile` of 0, the min and max
+/// of all the points.
+fn aggregate_faces(points: &[[f32; 3]], yaw: f64, faces: &FaceParams) -> Option<[(f64, f64); 2]> {
+    let (q, band_m, slice_m) = if faces.extent_quantile <= 0.0 {
+        (0.0, 0.0, 0.0)
+    } else {
+        (faces.extent_quantile, faces.edge_band_m, faces.slice_m)
+    };
     let (s, c) = yaw.sin_cos();
-    let mut along: Vec<f64> = Vec::with_capacity(points.len());
-    let mut across: Vec<f64> = Vec::with_capacity(points.len());
-    for p in points {
-        let (x, y) = (f64::from(p[0]), f64::from(p[1]));
-        along.push(c * x + s * y);
-        across.push(-s * x + c * y);
+    // (slice, along, across) per point, grouped by slice.
+    let mut projected: Vec<(i64, f64, f64)> = points
+        .iter()
+        .map(|p| {
+            let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+            let slice = if slice_m > 0.0 {
+                (f64::from(p[2]) / slice_m).floor() as i64
+            } else {
+                0
+            };
+            (slice, c * x + s * y, -s * x + c * y)
+        })
+        .collect();
+    projected.sort_unstable_by_key(|p| p.0);
+    let faces_of = |group: &[(i64, f64, f64)]| -> Option<[(f64, f64); 2]> {
+        let mut along: Vec<f64> = group.iter().map(|p| p.1).collect();
+        let mut across: Vec<f64> = group.iter().map(|p| p.2).collect();
+        Some([
+            face_positions(&mut along, q, band_m)?,
+            face_positions(&mut across, q, band_m)?,
+        ])
+    };
+    let slices: Vec<[(f64, f64); 2]> = if slice_m > 0.0 {
+        projected
+            .chunk_by(|a, b| a.0 == b.0)
+            .filter(|group| group.len() >= MIN_SLICE_POINTS)
+            .filter_map(faces_of)
+            .collect()
+    } else {
+        Vec::new()
+    };
+    if slices.is_empty() {
+        return faces_of(&projected);
     }
-    Some([
-        face_positions(&mut along, extent_quantile, edge_band_m)?,
-        face_positions(&mut across, extent_quantile, edge_band_m)?,
-    ])
+    // Per face: the mean of the slices' faces within `SLICE_FACE_TOLERANCE_M` of the outermost
+    // (the body's slices agree; the maximum alone would be biased outwards by their noise).
+    let mean = |v: &mut dyn Iterator<Item = f64>| {
+        let (sum, n) = v.fold((0.0, 0_usize), |(s, n), x| (s + x, n + 1));
+        sum / n.max(1) as f64
+    };
+    Some([0, 1].map(|k| {
+        let lo = slices.iter().map(|f| f[k].0).fold(f64::INFINITY, f64::min);
+        let hi = slices
+            .iter()
+            .map(|f| f[k].1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        (
+            mean(
+                &mut slices
+                    .iter()
+                    .map(|f| f[k].0)
+                    .filter(|v| *v <= lo + SLICE_FACE_TOLERANCE_M),
+            ),
+            mean(
+                &mut slices
+                    .iter()
+                    .map(|f| f[k].1)
+                    .filter(|v| *v >= hi - SLICE_FACE_TOLERANCE_M),
+            ),
+        )
+    }))
 }
 
 /// The box between the faces `(lo, hi)` along and across the heading `yaw`, its length the longer
@@ -216,9 +291,9 @@ fn box_from_faces(
 
 /// The box of an aligned tracklet (object frame of the reference): `ref_from_box` and
 /// `[l, w, h]`. The heading comes from the L-shape search on the aggregate; the height is the
-/// aggregate's `height_quantile`, at most the median instance's top. Each end face (along the
-/// length) is the more outlying of two estimates: the aggregate's face ([`face_positions`] with `extent_quantile`, `edge_band_m`) and the
-/// `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
+/// aggregate's top face ([`FaceParams::top`]), at most the median instance's top. Each end face
+/// (along the length) is the more outlying of two estimates: the aggregate's face
+/// ([`aggregate_faces`]) and the `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
 /// for the far face). The aggregate's quantile moves inwards over an end face that few points
 /// sample, and most of all when many instances repeat one view (a parked car); the instances'
 /// median extreme does not. The side faces are the aggregate's: an instance's small rotation
@@ -227,15 +302,12 @@ fn box_from_faces(
 pub(super) fn fit_to_instances(
     agg: &[[f32; 3]],
     instances: &[Vec<[f32; 3]>],
-    height_quantile: f64,
+    faces: &FaceParams,
     face_quantile: f64,
-    extent_quantile: f64,
-    edge_band_m: f64,
 ) -> Option<(Pose2, [f64; 3])> {
     let idx: Vec<u32> = (0..agg.len() as u32).collect();
     let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
-    let mut z: Vec<f64> = agg.iter().map(|p| f64::from(p[2])).collect();
-    let height = quantile(&mut z, height_quantile)?.max(0.1);
+    let height = faces.top(agg)?;
     let (s, c) = b.yaw.sin_cos();
     // Per instance: min and max along, then its top.
     let mut ext: [Vec<f64>; 3] = Default::default();
@@ -257,7 +329,7 @@ pub(super) fn fit_to_instances(
         quantile(&mut lo1, face_quantile)?,
         quantile(&mut hi1, 1.0 - face_quantile)?,
     );
-    let [(alo1, ahi1), across] = aggregate_faces(agg, b.yaw, extent_quantile, edge_band_m)?;
+    let [(alo1, ahi1), across] = aggregate_faces(agg, b.yaw, faces)?;
     let along = (alo1.min(ilo1), ahi1.max(ihi1));
     Some(box_from_faces(b.yaw, along, across, height))
 }
@@ -563,22 +635,9 @@ fn refine_tracklet(
                         .collect()
                 })
                 .collect();
-            fit_to_instances(
-                &agg,
-                &in_ref,
-                params.height_quantile,
-                q,
-                params.extent_quantile,
-                params.edge_band_m,
-            )
+            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q)
         }
-        None => fit_aggregate(
-            &agg,
-            params.height_quantile,
-            params.extent_quantile,
-            params.edge_band_m,
-            0,
-        ),
+        None => fit_aggregate(&agg, &FaceParams::of(params), 0),
     };
     let Some((ref_from_box, size)) = fitted else {
         return Ok(None);

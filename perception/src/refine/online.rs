@@ -43,7 +43,7 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
-use super::offline::{Instance, bev_of, fit_aggregate, instance_box_pose};
+use super::offline::{FaceParams, Instance, bev_of, fit_aggregate, instance_box_pose};
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
@@ -240,13 +240,9 @@ fn step_track(
     let mut track = match track {
         Some(track) => track,
         None => {
-            let Some((agg_from_box, size)) = fit_aggregate(
-                &inst.local,
-                p.height_quantile,
-                p.extent_quantile,
-                p.edge_band_m,
-                p.online_heading_points,
-            ) else {
+            let Some((agg_from_box, size)) =
+                fit_aggregate(&inst.local, &FaceParams::of(p), p.online_heading_points)
+            else {
                 return (None, None);
             };
             OnlineTrack {
@@ -307,9 +303,7 @@ fn step_track(
                 track.target = BevTarget::new(bev_of(&track.aggregate));
                 if let Some((agg_from_box, size)) = fit_aggregate(
                     &track.aggregate,
-                    p.height_quantile,
-                    p.extent_quantile,
-                    p.edge_band_m,
+                    &FaceParams::of(p),
                     p.online_heading_points,
                 ) {
                     track.agg_from_box = agg_from_box;

@@ -236,8 +236,14 @@ fn heading_search_on_a_subset_keeps_the_aggregate_box() {
         agg.extend(car(&mut rng, 0.0, 0.0, 0.0, 0.0).points);
     }
     for q in [0.01, 0.0] {
-        let (pose_all, size_all) = offline::fit_aggregate(&agg, 1.0, q, 0.1, 0).unwrap();
-        let (pose_sub, size_sub) = offline::fit_aggregate(&agg, 1.0, q, 0.1, 150).unwrap();
+        let faces = offline::FaceParams {
+            height_quantile: 1.0,
+            extent_quantile: q,
+            edge_band_m: 0.1,
+            slice_m: 0.4,
+        };
+        let (pose_all, size_all) = offline::fit_aggregate(&agg, &faces, 0).unwrap();
+        let (pose_sub, size_sub) = offline::fit_aggregate(&agg, &faces, 150).unwrap();
         assert!(
             (pose_all.yaw_rad - pose_sub.yaw_rad).abs() < 0.02,
             "{pose_all:?} {pose_sub:?}"
@@ -250,6 +256,59 @@ fn heading_search_on_a_subset_keeps_the_aggregate_box() {
         }
         assert!((size_all[0] - 4.5).abs() < 0.05 && (size_all[1] - 1.8).abs() < 0.05);
     }
+}
+
+/// The simulator's car body: a 4.5 x 1.8 m body from 0.2 to 0.95 m and a 2.5 x 1.7 m cabin set
+/// 0.3 m back, up to 1.5 m; every side of both sampled every 5 cm, 2 cm noise across each face.
+fn car_with_cabin(rng: &mut ChaCha8Rng) -> Vec<[f32; 3]> {
+    let mut points = Vec::new();
+    let mut n = || rng.gen_range(-0.02..0.02);
+    let parts = [(0.0, 4.5, 1.8, 0.2, 0.95), (-0.3, 2.5, 1.7, 0.95, 1.5)];
+    for (cx, l, w, z0, z1) in parts {
+        let (hl, hw): (f64, f64) = (0.5 * l, 0.5 * w);
+        let rows = ((z1 - z0) / 0.05_f64).round() as usize;
+        for r in 0..rows {
+            let z = z0 + 0.05 * (r as f64 + 0.5);
+            for i in 0..=(l / 0.05).round() as usize {
+                let x = cx - hl + 0.05 * i as f64;
+                points.push([x as f32, (-hw + n()) as f32, z as f32]);
+                points.push([x as f32, (hw + n()) as f32, z as f32]);
+            }
+            for j in 0..=(w / 0.05).round() as usize {
+                let y = -hw + 0.05 * j as f64;
+                points.push([(cx - hl + n()) as f32, y as f32, z as f32]);
+                points.push([(cx + hl + n()) as f32, y as f32, z as f32]);
+            }
+        }
+    }
+    for i in 0..50 {
+        for j in 0..34 {
+            let (x, y) = (-1.5 + 0.05 * f64::from(i), -0.82 + 0.05 * f64::from(j));
+            points.push([x as f32, y as f32, (1.5 + n()) as f32]);
+        }
+    }
+    points
+}
+
+#[test]
+fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 4);
+    let points = car_with_cabin(&mut rng);
+    let faces = |slice_m| offline::FaceParams {
+        height_quantile: 0.99,
+        extent_quantile: 0.01,
+        edge_band_m: 0.1,
+        slice_m,
+    };
+    let (_, sliced) = offline::fit_aggregate(&points, &faces(0.4), 0).unwrap();
+    let (_, mixed) = offline::fit_aggregate(&points, &faces(0.0), 0).unwrap();
+    // All heights together, the sides' bands take in the cabin's sides 5 cm inside the body's
+    // (the end faces' points near the corners still pull each band a few millimetres in).
+    assert!(mixed[1] < sliced[1] - 0.004, "{mixed:?} {sliced:?}");
+    assert!((sliced[1] - 1.8).abs() < 0.02, "{sliced:?}");
+    assert!((sliced[0] - 4.5).abs() < 0.015, "{sliced:?}");
+    // The top is the roof's band, not the 0.99 quantile on top of its noise.
+    assert!((sliced[2] - 1.5).abs() < 0.01, "{sliced:?}");
 }
 
 #[test]
