@@ -1,5 +1,6 @@
 //! Offline refinement of whole tracklets (non-causal; the labels).
 
+use std::borrow::Cow;
 use std::collections::VecDeque;
 
 use crate::boxfit::{LShapeParams, fit_l_shape};
@@ -29,6 +30,9 @@ const MIN_SLICE_POINTS: usize = 20;
 /// Each face of a sliced aggregate is the mean of the slices' faces within this of the
 /// outermost, metres ([`aggregate_faces`]; a car's cabin sides sit 5 cm inside its body's).
 const SLICE_FACE_TOLERANCE_M: f64 = 0.02;
+/// Slices whose two sides lie within this of the box's place the fixed-size poses, metres
+/// ([`AggregateBox::sides_z_m`]).
+const ENVELOPE_TOLERANCE_M: f64 = 0.04;
 
 /// One matched instance of a track, in its own box frame.
 #[derive(Debug, Clone)]
@@ -108,6 +112,26 @@ impl Instance {
         }
     }
 
+    /// The BEV points (site frame) at the heights `[from, to)` of the box's sides
+    /// ([`AggregateBox::sides_z_m`]); all of them when fewer than `MIN_FACE_POINTS` lie there.
+    pub fn side_points(&self, sides_z_m: Option<[f64; 2]>) -> Cow<'_, [[f64; 2]]> {
+        let Some([z0, z1]) = sides_z_m else {
+            return Cow::Borrowed(&self.bev_site);
+        };
+        let on_sides: Vec<[f64; 2]> = self
+            .local
+            .iter()
+            .zip(&self.bev_site)
+            .filter(|(p, _)| (z0..z1).contains(&f64::from(p[2])))
+            .map(|(_, b)| *b)
+            .collect();
+        if on_sides.len() >= MIN_FACE_POINTS {
+            Cow::Owned(on_sides)
+        } else {
+            Cow::Borrowed(&self.bev_site)
+        }
+    }
+
     /// BEV of the local points.
     pub fn local_bev(&self) -> Vec<[f64; 2]> {
         self.local
@@ -163,7 +187,20 @@ impl FaceParams {
     }
 }
 
-/// The box fitted to an aggregate (object frame): `object_from_box` and `[l, w, h]`. The heading
+/// The box fitted to an aggregate, in the aggregate's (object) frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct AggregateBox {
+    /// `object_from_box`.
+    pub from_box: Pose2,
+    /// `[l, w, h]`, metres.
+    pub size_lwh_m: [f64; 3],
+    /// Heights above the ground `[from, to)` of the slices whose sides lie on the box's sides
+    /// (within `ENVELOPE_TOLERANCE_M`): the fixed-size pose fits an instance's points at these
+    /// heights only, so a cabin inside the body does not pull the box's sides in. `None`: all.
+    pub sides_z_m: Option<[f64; 2]>,
+}
+
+/// The box fitted to an aggregate (object frame). The heading
 /// comes from the L-shape search, on every k-th point when there are more than `heading_points`
 /// (0: all); the faces along and across it come from [`aggregate_faces`] (with `extent_quantile`
 /// 0 and all points searched: the L-shape's own min-max box), so a few stray points of a
@@ -172,19 +209,35 @@ pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     faces: &FaceParams,
     heading_points: usize,
-) -> Option<(Pose2, [f64; 3])> {
+) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
     let search = stride_subsample(&idx, heading_points);
     let b = fit_l_shape(points, &search, Some(0.0), &LShapeParams::default()).ok()?;
     let height = faces.top(points)?;
     if faces.extent_quantile <= 0.0 && search.len() == points.len() {
-        return Some((
-            Pose2::new(b.centre[0], b.centre[1], b.yaw),
-            [b.length_m, b.width_m, height],
-        ));
+        return Some(AggregateBox {
+            from_box: Pose2::new(b.centre[0], b.centre[1], b.yaw),
+            size_lwh_m: [b.length_m, b.width_m, height],
+            sides_z_m: None,
+        });
     }
-    let [along, across] = aggregate_faces(points, b.yaw, faces)?;
-    Some(box_from_faces(b.yaw, along, across, height))
+    let f = aggregate_faces(points, b.yaw, faces)?;
+    let (from_box, size_lwh_m) = box_from_faces(b.yaw, f.along, f.across, height);
+    Some(AggregateBox {
+        from_box,
+        size_lwh_m,
+        sides_z_m: f.sides_z_m,
+    })
+}
+
+/// The faces of an aggregate ([`aggregate_faces`]).
+struct Faces {
+    /// `(lo, hi)` along the heading.
+    along: (f64, f64),
+    /// `(lo, hi)` across it.
+    across: (f64, f64),
+    /// See [`AggregateBox::sides_z_m`].
+    sides_z_m: Option<[f64; 2]>,
 }
 
 /// The faces of `points` along and across the heading `yaw` ([`face_positions`] on each axis).
@@ -196,7 +249,7 @@ pub(super) fn fit_aggregate(
 /// band of one face over all heights mixes two surfaces and sits inside the body's. No slice
 /// with enough points: all the points together. With an `extent_quantile` of 0, the min and max
 /// of all the points.
-fn aggregate_faces(points: &[[f32; 3]], yaw: f64, faces: &FaceParams) -> Option<[(f64, f64); 2]> {
+fn aggregate_faces(points: &[[f32; 3]], yaw: f64, faces: &FaceParams) -> Option<Faces> {
     let (q, band_m, slice_m) = if faces.extent_quantile <= 0.0 {
         (0.0, 0.0, 0.0)
     } else {
@@ -225,45 +278,74 @@ fn aggregate_faces(points: &[[f32; 3]], yaw: f64, faces: &FaceParams) -> Option<
             face_positions(&mut across, q, band_m)?,
         ])
     };
-    let slices: Vec<[(f64, f64); 2]> = if slice_m > 0.0 {
+    // (slice, its faces).
+    let slices: Vec<(i64, [(f64, f64); 2])> = if slice_m > 0.0 {
         projected
             .chunk_by(|a, b| a.0 == b.0)
             .filter(|group| group.len() >= MIN_SLICE_POINTS)
-            .filter_map(faces_of)
+            .filter_map(|group| Some((group[0].0, faces_of(group)?)))
             .collect()
     } else {
         Vec::new()
     };
     if slices.is_empty() {
-        return faces_of(&projected);
+        let [along, across] = faces_of(&projected)?;
+        return Some(Faces {
+            along,
+            across,
+            sides_z_m: None,
+        });
     }
+    let outermost = |k: usize| {
+        let lo = slices
+            .iter()
+            .map(|f| f.1[k].0)
+            .fold(f64::INFINITY, f64::min);
+        let hi = slices
+            .iter()
+            .map(|f| f.1[k].1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
+    };
     // Per face: the mean of the slices' faces within `SLICE_FACE_TOLERANCE_M` of the outermost
     // (the body's slices agree; the maximum alone would be biased outwards by their noise).
     let mean = |v: &mut dyn Iterator<Item = f64>| {
         let (sum, n) = v.fold((0.0, 0_usize), |(s, n), x| (s + x, n + 1));
         sum / n.max(1) as f64
     };
-    Some([0, 1].map(|k| {
-        let lo = slices.iter().map(|f| f[k].0).fold(f64::INFINITY, f64::min);
-        let hi = slices
-            .iter()
-            .map(|f| f[k].1)
-            .fold(f64::NEG_INFINITY, f64::max);
+    let [along, across] = [0, 1].map(|k| {
+        let (lo, hi) = outermost(k);
         (
             mean(
                 &mut slices
                     .iter()
-                    .map(|f| f[k].0)
+                    .map(|f| f.1[k].0)
                     .filter(|v| *v <= lo + SLICE_FACE_TOLERANCE_M),
             ),
             mean(
                 &mut slices
                     .iter()
-                    .map(|f| f[k].1)
+                    .map(|f| f.1[k].1)
                     .filter(|v| *v >= hi - SLICE_FACE_TOLERANCE_M),
             ),
         )
-    }))
+    });
+    // The slices whose both sides lie within `ENVELOPE_TOLERANCE_M` of the outermost.
+    let (lo, hi) = outermost(1);
+    let on_sides = slices
+        .iter()
+        .filter(|f| f.1[1].0 <= lo + ENVELOPE_TOLERANCE_M && f.1[1].1 >= hi - ENVELOPE_TOLERANCE_M)
+        .map(|f| f.0);
+    let sides_z_m = on_sides
+        .clone()
+        .min()
+        .zip(on_sides.max())
+        .map(|(a, b)| [a as f64 * slice_m, (b + 1) as f64 * slice_m]);
+    Some(Faces {
+        along,
+        across,
+        sides_z_m,
+    })
 }
 
 /// The box between the faces `(lo, hi)` along and across the heading `yaw`, its length the longer
@@ -304,7 +386,7 @@ pub(super) fn fit_to_instances(
     instances: &[Vec<[f32; 3]>],
     faces: &FaceParams,
     face_quantile: f64,
-) -> Option<(Pose2, [f64; 3])> {
+) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..agg.len() as u32).collect();
     let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
     let height = faces.top(agg)?;
@@ -329,9 +411,14 @@ pub(super) fn fit_to_instances(
         quantile(&mut lo1, face_quantile)?,
         quantile(&mut hi1, 1.0 - face_quantile)?,
     );
-    let [(alo1, ahi1), across] = aggregate_faces(agg, b.yaw, faces)?;
-    let along = (alo1.min(ilo1), ahi1.max(ihi1));
-    Some(box_from_faces(b.yaw, along, across, height))
+    let f = aggregate_faces(agg, b.yaw, faces)?;
+    let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
+    let (from_box, size_lwh_m) = box_from_faces(b.yaw, along, f.across, height);
+    Some(AggregateBox {
+        from_box,
+        size_lwh_m,
+        sides_z_m: f.sides_z_m,
+    })
 }
 
 /// The pose of the fixed-size box of an instance: propagated `site_from_object * object_from_ref
@@ -339,20 +426,20 @@ pub(super) fn fit_to_instances(
 pub(super) fn instance_box_pose(
     inst: &Instance,
     ref_from_object: Pose2,
-    ref_from_box: Pose2,
-    size_lwh_m: [f64; 3],
+    aggregate: &AggregateBox,
     resolve: bool,
     pose_params: &super::PoseParams,
 ) -> Pose2 {
+    let size_lwh_m = aggregate.size_lwh_m;
     let propagated = inst
         .site_from_object
         .compose(&ref_from_object.inverse())
-        .compose(&ref_from_box);
+        .compose(&aggregate.from_box);
     if !resolve {
         return propagated;
     }
     let fit = fit_fixed_size_pose(
-        &inst.bev_site,
+        &inst.side_points(aggregate.sides_z_m),
         size_lwh_m[0],
         size_lwh_m[1],
         propagated,
@@ -639,9 +726,10 @@ fn refine_tracklet(
         }
         None => fit_aggregate(&agg, &FaceParams::of(params), 0),
     };
-    let Some((ref_from_box, size)) = fitted else {
+    let Some(fitted) = fitted else {
         return Ok(None);
     };
+    let size = fitted.size_lwh_m;
 
     // 4. Per instance pose with the size fixed.
     let mut slots: Vec<Slot> = t
@@ -660,8 +748,7 @@ fn refine_tracklet(
         let mut pose = instance_box_pose(
             inst,
             ref_from_object[i],
-            ref_from_box,
-            size,
+            &fitted,
             params.resolve_pose,
             &params.pose,
         );
@@ -809,6 +896,8 @@ fn refine_tracklet(
         let mean_yaw = align_yaw(0.5 * sy.atan2(cyaw), first.yaw_rad);
         let mut pose = Pose2::new(cx, cy, mean_yaw);
         if params.resolve_pose {
+            // All the points, not only those at the side heights as per instance: on the
+            // crossing with seed 3 a stopped van's pooled fit on its side heights slid 0.38 m.
             let pts: Vec<[f64; 2]> = members
                 .iter()
                 .flat_map(|(_, inst)| inst.bev_site.iter().copied())

@@ -43,7 +43,9 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
-use super::offline::{FaceParams, Instance, bev_of, fit_aggregate, instance_box_pose};
+use super::offline::{
+    AggregateBox, FaceParams, Instance, bev_of, fit_aggregate, instance_box_pose,
+};
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
@@ -56,8 +58,8 @@ const HEADING_DECAY: f64 = 0.7;
 struct OnlineTrack {
     aggregate: Vec<[f32; 3]>,
     target: BevTarget,
-    agg_from_box: Pose2,
-    size_lwh_m: [f64; 3],
+    /// The box of the aggregate, in its frame.
+    fitted: AggregateBox,
     hits: u32,
     aligned: u32,
     score_sum: f64,
@@ -210,7 +212,7 @@ fn step_track(
         let refined = track.as_ref().and_then(|track| {
             let (t0, pose, z) = track.last?;
             let dt_s = (stamp_ns - t0) as f64 / NS_PER_S;
-            let s = track.size_lwh_m;
+            let s = track.fitted.size_lwh_m;
             Some(RefinedBox {
                 stamp_ns,
                 track_id: o.id,
@@ -240,7 +242,7 @@ fn step_track(
     let mut track = match track {
         Some(track) => track,
         None => {
-            let Some((agg_from_box, size)) =
+            let Some(fitted) =
                 fit_aggregate(&inst.local, &FaceParams::of(p), p.online_heading_points)
             else {
                 return (None, None);
@@ -248,8 +250,7 @@ fn step_track(
             OnlineTrack {
                 target: BevTarget::new(bev_of(&inst.local)),
                 aggregate: cap_points(&inst.local, p.voxel_m, p.online_max_aggregate_points),
-                agg_from_box,
-                size_lwh_m: size,
+                fitted,
                 hits: 0,
                 aligned: 0,
                 score_sum: 0.0,
@@ -273,7 +274,7 @@ fn step_track(
     let mut agg_from_object = Pose2::IDENTITY;
     if track.hits == 1 {
         track.aligned += 1;
-    } else if inst.length_m <= track.size_lwh_m[0] * p.max_instance_length_ratio {
+    } else if inst.length_m <= track.fitted.size_lwh_m[0] * p.max_instance_length_ratio {
         let r = icp_bev(
             &track.target,
             &inst.local_bev(),
@@ -301,23 +302,21 @@ fn step_track(
             }
             if refit {
                 track.target = BevTarget::new(bev_of(&track.aggregate));
-                if let Some((agg_from_box, size)) = fit_aggregate(
+                if let Some(fitted) = fit_aggregate(
                     &track.aggregate,
                     &FaceParams::of(p),
                     p.online_heading_points,
                 ) {
-                    track.agg_from_box = agg_from_box;
-                    track.size_lwh_m = size;
+                    track.fitted = fitted;
                 }
             }
         }
     }
-    let size = track.size_lwh_m;
+    let size = track.fitted.size_lwh_m;
     let mut pose = instance_box_pose(
         &inst,
         agg_from_object,
-        track.agg_from_box,
-        size,
+        &track.fitted,
         p.resolve_pose,
         &p.online_pose,
     );

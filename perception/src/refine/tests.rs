@@ -242,8 +242,10 @@ fn heading_search_on_a_subset_keeps_the_aggregate_box() {
             edge_band_m: 0.1,
             slice_m: 0.4,
         };
-        let (pose_all, size_all) = offline::fit_aggregate(&agg, &faces, 0).unwrap();
-        let (pose_sub, size_sub) = offline::fit_aggregate(&agg, &faces, 150).unwrap();
+        let all = offline::fit_aggregate(&agg, &faces, 0).unwrap();
+        let sub = offline::fit_aggregate(&agg, &faces, 150).unwrap();
+        let (pose_all, size_all) = (all.from_box, all.size_lwh_m);
+        let (pose_sub, size_sub) = (sub.from_box, sub.size_lwh_m);
         assert!(
             (pose_all.yaw_rad - pose_sub.yaw_rad).abs() < 0.02,
             "{pose_all:?} {pose_sub:?}"
@@ -290,6 +292,17 @@ fn car_with_cabin(rng: &mut ChaCha8Rng) -> Vec<[f32; 3]> {
     points
 }
 
+/// The side heights of the unsliced fit.
+fn mixed_sides(points: &[[f32; 3]]) -> Option<[f64; 2]> {
+    let faces = offline::FaceParams {
+        height_quantile: 0.99,
+        extent_quantile: 0.01,
+        edge_band_m: 0.1,
+        slice_m: 0.0,
+    };
+    offline::fit_aggregate(points, &faces, 0).unwrap().sides_z_m
+}
+
 #[test]
 fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 4);
@@ -300,8 +313,11 @@ fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
         edge_band_m: 0.1,
         slice_m,
     };
-    let (_, sliced) = offline::fit_aggregate(&points, &faces(0.4), 0).unwrap();
-    let (_, mixed) = offline::fit_aggregate(&points, &faces(0.0), 0).unwrap();
+    let fitted = offline::fit_aggregate(&points, &faces(0.4), 0).unwrap();
+    let sliced = fitted.size_lwh_m;
+    let mixed = offline::fit_aggregate(&points, &faces(0.0), 0)
+        .unwrap()
+        .size_lwh_m;
     // All heights together, the sides' bands take in the cabin's sides 5 cm inside the body's
     // (the end faces' points near the corners still pull each band a few millimetres in).
     assert!(mixed[1] < sliced[1] - 0.004, "{mixed:?} {sliced:?}");
@@ -309,6 +325,11 @@ fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
     assert!((sliced[0] - 4.5).abs() < 0.015, "{sliced:?}");
     // The top is the roof's band, not the 0.99 quantile on top of its noise.
     assert!((sliced[2] - 1.5).abs() < 0.01, "{sliced:?}");
+    // The poses fit the points of the slices with the body's sides (up to 1.2 m: the third
+    // slice holds the body's top 15 cm), not of the cabin's alone above.
+    let [z0, z1] = fitted.sides_z_m.expect("side slices");
+    assert!(z0.abs() < 1e-9 && (z1 - 1.2).abs() < 1e-9, "{z0} {z1}");
+    assert_eq!(mixed_sides(&points), None);
 }
 
 #[test]
