@@ -65,9 +65,8 @@ fn run_seed(seed: u64) -> Result<[[f64; 6]; 3], Box<dyn Error>> {
         range_m: EVAL_RANGE_M,
         ..EvalConfig::default()
     };
-    let eval = |pred| -> Result<[f64; 6], Box<dyn Error>> {
-        Ok(figures(&evaluate(&gt, pred, &cfg)?))
-    };
+    let eval =
+        |pred| -> Result<[f64; 6], Box<dyn Error>> { Ok(figures(&evaluate(&gt, pred, &cfg)?)) };
     Ok([
         eval(&res.discovery)?,
         eval(&res.online)?,

@@ -39,6 +39,14 @@ pub struct IcpParams {
     /// Largest accepted rotation between two instances, radians (default 0.35, 20 degrees: the
     /// instances are already in their boxes' frames, so a larger rotation is a failed alignment).
     pub max_rotation_rad: f64,
+    /// Correspondences are nearest in `(x, y, height_weight * z)` when both clouds carry heights
+    /// (0: in BEV alone); the transform stays planar. Default 0. Offline refinement with 1 on the
+    /// crossing (a car's cabin then matches its cabin, its body its body): NDS up on all six
+    /// runs measured (`rsu demo`'s bag 95.17 -> 96.12, AOE 0.112 -> 0.010; in-process seeds
+    /// 20240917 / 1-4 by 0.8-3.1 points), but ASE and ATE mixed (the bag's 0.024 -> 0.038 and
+    /// 0.047 -> 0.066: far cars seen end-on, whose beams cross each instance at other heights,
+    /// came out 0.3-0.5 m wider), so it is off until the weight follows the sampling.
+    pub height_weight: f64,
 }
 
 impl Default for IcpParams {
@@ -51,6 +59,7 @@ impl Default for IcpParams {
             max_source_points: 300,
             max_rotation_rad: 0.35,
             point_to_line: false,
+            height_weight: 0.0,
         }
     }
 }
@@ -77,6 +86,8 @@ pub struct IcpResult {
 #[derive(Debug)]
 pub struct BevTarget {
     points: Vec<[f64; 2]>,
+    /// Heights of the points (empty: none), for [`IcpParams::height_weight`].
+    heights: Vec<f64>,
     /// Exact nearest-neighbour search within a radius; `None` when empty or not finite.
     grid: Option<BevGrid>,
     /// k-d tree of the points, on first use.
@@ -88,16 +99,28 @@ pub struct BevTarget {
 impl Clone for BevTarget {
     /// The search structures are rebuilt from the points (the k-d tree is not `Clone`).
     fn clone(&self) -> Self {
-        Self::new(self.points.clone())
+        Self::with_heights(self.points.clone(), self.heights.clone())
     }
 }
 
 impl BevTarget {
     /// A target from BEV points (an empty set gives a target nothing aligns to).
     pub fn new(points: Vec<[f64; 2]>) -> Self {
+        Self::with_heights(points, Vec::new())
+    }
+
+    /// A target from BEV points and their heights (`heights` empty or one per point; otherwise
+    /// the heights are dropped).
+    pub fn with_heights(points: Vec<[f64; 2]>, heights: Vec<f64>) -> Self {
+        let heights = if heights.len() == points.len() {
+            heights
+        } else {
+            Vec::new()
+        };
         Self {
-            grid: BevGrid::new(&points),
+            grid: BevGrid::new(&points, &heights),
             points,
+            heights,
             tree: OnceLock::new(),
             normals: OnceLock::new(),
         }
@@ -140,9 +163,16 @@ impl BevTarget {
 
     /// The nearest target point within squared distance `max_sq` of `q`: its index, the point
     /// and the squared distance.
-    fn nearest_within(&self, q: [f64; 2], max_sq: f64) -> Option<(usize, [f64; 2], f64)> {
+    /// With `qz` (the query's height times the weight `w`) and target heights, the distance
+    /// counts `w` times the height difference too (not on the k-d tree's fallback path).
+    fn nearest_within(
+        &self,
+        q: [f64; 2],
+        qz: Option<(f64, f64)>,
+        max_sq: f64,
+    ) -> Option<(usize, [f64; 2], f64)> {
         let (i, dist_sq) = match self.grid.as_ref() {
-            Some(grid) => grid.nearest_within(q, max_sq)?,
+            Some(grid) => grid.nearest_within(q, qz, max_sq)?,
             None => {
                 let hit = self
                     .tree()?
@@ -176,6 +206,8 @@ struct BevGrid {
     points: Vec<[f64; 2]>,
     /// Each entry's index into the target's points.
     index: Vec<u32>,
+    /// Each entry's height (empty: none).
+    heights: Vec<f64>,
 }
 
 /// Cell side over the mean spacing of the points if they filled their bounding box.
@@ -186,7 +218,7 @@ const GRID_MARGIN_CELLS: f64 = 1e-6;
 
 impl BevGrid {
     /// The grid of `points`; `None` when empty, a coordinate is not finite, or too many.
-    fn new(points: &[[f64; 2]]) -> Option<Self> {
+    fn new(points: &[[f64; 2]], heights: &[f64]) -> Option<Self> {
         if points.is_empty() || points.len() >= u32::MAX as usize {
             return None;
         }
@@ -235,6 +267,11 @@ impl BevGrid {
             sorted[slot] = *p;
             index[slot] = i as u32;
         }
+        let heights = if heights.len() == points.len() {
+            index.iter().map(|&i| heights[i as usize]).collect()
+        } else {
+            Vec::new()
+        };
         Some(Self {
             origin: lo,
             cell_m,
@@ -244,12 +281,21 @@ impl BevGrid {
             starts,
             points: sorted,
             index,
+            heights,
         })
     }
 
     /// Index and squared distance of the point nearest to `q` with a squared distance at most
     /// `max_sq` (ties: the lower index).
-    fn nearest_within(&self, q: [f64; 2], max_sq: f64) -> Option<(usize, f64)> {
+    fn nearest_within(
+        &self,
+        q: [f64; 2],
+        qz: Option<(f64, f64)>,
+        max_sq: f64,
+    ) -> Option<(usize, f64)> {
+        // With heights, the distances count the weighted height difference: never less than the
+        // BEV distance, so the ring bounds below hold as they are.
+        let qz = qz.filter(|_| !self.heights.is_empty());
         // Nothing can be in range when the grid's box (one cell wider) is not; the relative margin
         // is far above the rounding of the distances.
         let hi = [
@@ -271,8 +317,8 @@ impl BevGrid {
         // a huge radius): every point.
         const FAR_CELLS: f64 = (1_u64 << 40) as f64;
         if !(fx.abs() < FAR_CELLS && fy.abs() < FAR_CELLS) {
-            for (p, &i) in self.points.iter().zip(&self.index) {
-                best.consider(q, p, i);
+            for (slot, (p, &i)) in self.points.iter().zip(&self.index).enumerate() {
+                best.consider(q, p, i, self.dz_sq(qz, slot));
             }
             return best.hit();
         }
@@ -299,8 +345,8 @@ impl BevGrid {
             let row = iy * self.nx;
             let a = self.starts[(row + ix0) as usize] as usize;
             let b = self.starts[(row + ix1 + 1) as usize] as usize;
-            for (p, &i) in self.points[a..b].iter().zip(&self.index[a..b]) {
-                best.consider(q, p, i);
+            for (slot, (p, &i)) in (a..b).zip(self.points[a..b].iter().zip(&self.index[a..b])) {
+                best.consider(q, p, i, self.dz_sq(qz, slot));
             }
         };
         let covers_grid =
@@ -330,6 +376,20 @@ impl BevGrid {
     }
 }
 
+impl BevGrid {
+    /// The squared weighted height difference of entry `slot` to the query's `(z, weight)`.
+    #[inline]
+    fn dz_sq(&self, qz: Option<(f64, f64)>, slot: usize) -> f64 {
+        match qz {
+            Some((z, w)) => {
+                let d = w * (z - self.heights[slot]);
+                d * d
+            }
+            None => 0.0,
+        }
+    }
+}
+
 /// The best candidate of a [`BevGrid`] query so far.
 struct Best {
     /// Its index; `u32::MAX` while there is none.
@@ -342,9 +402,9 @@ impl Best {
     /// Takes point `i` at `p` if it is nearer to `q` (ties: the lower index; the first within
     /// the radius while there is none, as every index is below `u32::MAX`).
     #[inline]
-    fn consider(&mut self, q: [f64; 2], p: &[f64; 2], i: u32) {
+    fn consider(&mut self, q: [f64; 2], p: &[f64; 2], i: u32, dz_sq: f64) {
         let (dx, dy) = (q[0] - p[0], q[1] - p[1]);
-        let d = dx * dx + dy * dy;
+        let d = dx * dx + dy * dy + dz_sq;
         if d < self.sq || (d == self.sq && i < self.index) {
             self.index = i;
             self.sq = d;
@@ -444,6 +504,19 @@ pub fn icp_bev(
     init: Pose2,
     params: &IcpParams,
 ) -> IcpResult {
+    icp_bev_with_heights(target, source, &[], init, params)
+}
+
+/// [`icp_bev`] with the source's heights (`heights` empty or one per point): with
+/// `params.height_weight > 0` and a target with heights, correspondences are nearest in
+/// `(x, y, weight * z)`, so a car's cabin matches its cabin and its body its body.
+pub fn icp_bev_with_heights(
+    target: &BevTarget,
+    source: &[[f64; 2]],
+    heights: &[f64],
+    init: Pose2,
+    params: &IcpParams,
+) -> IcpResult {
     let failed = IcpResult {
         target_from_source: init,
         rmse_m: f64::INFINITY,
@@ -455,6 +528,11 @@ pub fn icp_bev(
         return failed;
     }
     let src = stride_subsample(source, params.max_source_points);
+    let src_z = if params.height_weight > 0.0 && heights.len() == source.len() {
+        stride_subsample(heights, params.max_source_points)
+    } else {
+        Vec::new()
+    };
     if src.len() < 3 {
         return failed;
     }
@@ -478,9 +556,10 @@ pub fn icp_bev(
         normals.clear();
         let mut sq_sum = 0.0;
         let map = pose.mapper();
-        for s in &src {
+        for (k, s) in src.iter().enumerate() {
             let q = map(*s);
-            if let Some((i, d, dist_sq)) = target.nearest_within(q, gate_sq) {
+            let qz = src_z.get(k).map(|z| (*z, params.height_weight));
+            if let Some((i, d, dist_sq)) = target.nearest_within(q, qz, gate_sq) {
                 if params.point_to_line {
                     let Some(n) = target_normals.get(i) else {
                         continue;
@@ -636,7 +715,7 @@ mod tests {
                 for gate_m in [0.05, 0.25, 1.0, 100.0] {
                     let max_sq = gate_m * gate_m;
                     assert_eq!(
-                        grid.nearest_within(q, max_sq),
+                        grid.nearest_within(q, None, max_sq),
                         brute_nearest(&points, q, max_sq),
                         "{q:?} {gate_m}"
                     );
@@ -645,7 +724,7 @@ mod tests {
             // Target points queried exactly, and queries on cell corners.
             for p in points.iter().take(40) {
                 assert_eq!(
-                    grid.nearest_within(*p, 0.01),
+                    grid.nearest_within(*p, None, 0.01),
                     brute_nearest(&points, *p, 0.01)
                 );
             }
@@ -656,14 +735,14 @@ mod tests {
                         grid.origin[1] + f64::from(j) * grid.cell_m,
                     ];
                     assert_eq!(
-                        grid.nearest_within(q, 0.09),
+                        grid.nearest_within(q, None, 0.09),
                         brute_nearest(&points, q, 0.09)
                     );
                 }
             }
-            assert_eq!(grid.nearest_within([f64::NAN, 0.0], 1.0), None);
+            assert_eq!(grid.nearest_within([f64::NAN, 0.0], None, 1.0), None);
             assert_eq!(
-                grid.nearest_within([1e300, 0.0], f64::INFINITY),
+                grid.nearest_within([1e300, 0.0], None, f64::INFINITY),
                 brute_nearest(&points, [1e300, 0.0], f64::INFINITY)
             );
         }
@@ -675,11 +754,84 @@ mod tests {
         pts.push([f64::NAN, 0.0]);
         let target = BevTarget::new(pts);
         assert!(target.grid.is_none());
-        let hit = target.nearest_within([2.26, 0.0], 0.01).unwrap();
+        let hit = target.nearest_within([2.26, 0.0], None, 0.01).unwrap();
         assert!(
             (hit.1[0] - 2.25).abs() < 1e-12 && hit.1[1].abs() < 0.03,
             "{hit:?}"
         );
+    }
+
+    #[test]
+    fn grid_search_with_heights_is_exact() {
+        // Nearest in (x, y, w z) within the gate, against brute force.
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let points: Vec<[f64; 2]> = (0..400)
+            .map(|_| [rng.gen_range(-2.0..2.0), rng.gen_range(-0.8..0.8)])
+            .collect();
+        let heights: Vec<f64> = (0..400).map(|_| rng.gen_range(0.0..1.5)).collect();
+        let target = BevTarget::with_heights(points.clone(), heights.clone());
+        let grid = target.grid.as_ref().unwrap();
+        for w in [0.5, 1.0, 3.0] {
+            for _ in 0..2000 {
+                let q = [rng.gen_range(-3.0..3.0), rng.gen_range(-1.5..1.5)];
+                let qz = rng.gen_range(0.0..1.5);
+                for gate_m in [0.1, 0.5, 2.0] {
+                    let max_sq = gate_m * gate_m;
+                    let mut best: Option<(usize, f64)> = None;
+                    for (i, (p, z)) in points.iter().zip(&heights).enumerate() {
+                        let d =
+                            (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (w * (qz - z)).powi(2);
+                        if d <= max_sq && best.is_none_or(|b| d < b.1) {
+                            best = Some((i, d));
+                        }
+                    }
+                    assert_eq!(
+                        grid.nearest_within(q, Some((qz, w)), max_sq),
+                        best,
+                        "{q:?} {qz}"
+                    );
+                }
+            }
+        }
+        // Heights of the wrong length are dropped: BEV distances.
+        let flat = BevTarget::with_heights(points.clone(), vec![0.0; 3]);
+        let q = [0.1, 0.2];
+        assert_eq!(
+            flat.grid
+                .as_ref()
+                .unwrap()
+                .nearest_within(q, Some((5.0, 1.0)), 1.0),
+            brute_nearest(&points, q, 1.0)
+        );
+    }
+
+    #[test]
+    fn height_weighted_icp_keeps_layers_apart() {
+        // Two stacked outlines: a wide body below and a cabin 5 cm narrower on each side above,
+        // its front set back. Shifted sideways by 4 cm, the source comes back onto the target
+        // with every point on its own layer (the residual is the noise-free zero).
+        let mut target_pts = Vec::new();
+        let mut target_z = Vec::new();
+        for (half_l, half_w, cx, z) in [(2.25, 0.9, 0.0, 0.5), (1.25, 0.85, -0.3, 1.2)] {
+            for i in 0..=45 {
+                let x = cx - half_l + 2.0 * half_l * f64::from(i) / 45.0;
+                for y in [-half_w, half_w] {
+                    target_pts.push([x, y]);
+                    target_z.push(z);
+                }
+            }
+        }
+        let target = BevTarget::with_heights(target_pts.clone(), target_z.clone());
+        let shift = Pose2::new(0.0, 0.04, 0.0);
+        let source: Vec<[f64; 2]> = target_pts.iter().map(|p| shift.apply(*p)).collect();
+        let params = IcpParams {
+            height_weight: 1.0,
+            ..IcpParams::default()
+        };
+        let r = icp_bev_with_heights(&target, &source, &target_z, Pose2::IDENTITY, &params);
+        assert!(r.converged, "{r:?}");
+        assert!((r.target_from_source.y_m + 0.04).abs() < 0.002, "{r:?}");
+        assert!(r.rmse_m < 0.005, "{r:?}");
     }
 
     #[test]

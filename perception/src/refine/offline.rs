@@ -8,7 +8,7 @@ use crate::discovery::DiscoveredObject;
 use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
 
 use super::geom::{Pose2, cap_points, quantile, stride_subsample};
-use super::icp::{BevTarget, icp_bev};
+use super::icp::{BevTarget, icp_bev_with_heights};
 use super::pose::fit_fixed_size_pose;
 use super::traffic::TrafficField;
 use super::{
@@ -454,6 +454,16 @@ pub(super) fn instance_box_pose(
     }
 }
 
+/// Heights of 3D points.
+pub(super) fn heights_of(points: &[[f32; 3]]) -> Vec<f64> {
+    points.iter().map(|p| f64::from(p[2])).collect()
+}
+
+/// The ICP target of 3D points: their BEV and heights.
+pub(super) fn bev_target(points: &[[f32; 3]]) -> BevTarget {
+    BevTarget::with_heights(bev_of(points), heights_of(points))
+}
+
 /// BEV of 3D points.
 pub(super) fn bev_of(points: &[[f32; 3]]) -> Vec<[f64; 2]> {
     points
@@ -646,12 +656,18 @@ fn refine_tracklet(
     };
     match params.align {
         AlignTarget::Reference => {
-            let target = BevTarget::new(instances[reference].1.local_bev());
+            let target = bev_target(&instances[reference].1.local);
             for (i, (_, inst)) in instances.iter().enumerate() {
                 if i == reference || inst.length_m > max_length_m {
                     continue;
                 }
-                let r = icp_bev(&target, &inst.local_bev(), Pose2::IDENTITY, &params.icp);
+                let r = icp_bev_with_heights(
+                    &target,
+                    &inst.local_bev(),
+                    &heights_of(&inst.local),
+                    Pose2::IDENTITY,
+                    &params.icp,
+                );
                 if r.converged {
                     ref_from_object[i] = r.target_from_source;
                     aligned[i] = true;
@@ -673,7 +689,7 @@ fn refine_tracklet(
                     order.push((reference + d, reference + d - 1));
                 }
             }
-            let mut target = BevTarget::new(bev_of(&agg));
+            let mut target = bev_target(&agg);
             let mut last_init = vec![Pose2::IDENTITY; n];
             let mut added = 0_usize;
             for (i, towards) in order {
@@ -687,7 +703,13 @@ fn refine_tracklet(
                 if inst.length_m > max_length_m {
                     continue;
                 }
-                let r = icp_bev(&target, &inst.local_bev(), init, &params.icp);
+                let r = icp_bev_with_heights(
+                    &target,
+                    &inst.local_bev(),
+                    &heights_of(&inst.local),
+                    init,
+                    &params.icp,
+                );
                 if r.converged {
                     ref_from_object[i] = r.target_from_source;
                     aligned[i] = true;
@@ -698,7 +720,7 @@ fn refine_tracklet(
                         if agg.len() > 2 * params.max_aggregate_points {
                             agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
                         }
-                        target = BevTarget::new(bev_of(&agg));
+                        target = bev_target(&agg);
                     }
                 }
             }
