@@ -290,3 +290,50 @@ fn render_writes_a_png_of_the_requested_frame() {
             .contains("has no frame 999: it has 30 synchronized frames")
     );
 }
+
+/// Pixels of `colour` in the PNG at `path` below its first `skip_rows` rows (the title lines).
+fn pixels_of(path: &Path, colour: [u8; 3], skip_rows: usize) -> usize {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let channels = info.color_type.samples();
+    let row_bytes = info.line_size;
+    buf[..info.buffer_size()]
+        .chunks(row_bytes)
+        .skip(skip_rows)
+        .flat_map(|row| row.chunks(channels))
+        .filter(|px| px[..3] == colour)
+        .count()
+}
+
+#[test]
+fn rendered_frames_of_refined_labels_show_the_refined_boxes() {
+    // Offline refinement labels a frame only when the tracks through it end; the rendered
+    // frames must be drawn with those labels, not the (empty) ones of the moment.
+    let sim = sim_once();
+    let out = tempfile::tempdir().unwrap();
+    let pngs = out.path().join("render");
+    let gt = sim.join("gt.json");
+    ok(&label(
+        &sim.join("bag"),
+        out.path(),
+        &[
+            "--method",
+            "refined",
+            "--render",
+            pngs.to_str().unwrap(),
+            "--render-every",
+            "10",
+            "--gt",
+            gt.to_str().unwrap(),
+        ],
+    ));
+    let labels = DetectionFile::read(&out.path().join("labels.json")).unwrap();
+    let token = labels.results.keys().nth(10).unwrap().clone();
+    assert!(!labels.results[&token].is_empty(), "frame 10 has labels");
+    let png = pngs.join(format!("{token}.png"));
+    // Red (rsu_perception::render::PRED_COLOUR) box outlines below the title's lines.
+    let red = pixels_of(&png, [255, 70, 60], 80);
+    assert!(red > 200, "{red} red pixels in {}", png.display());
+}

@@ -194,7 +194,9 @@ pub struct Args {
     /// Frames read first to learn the site's ground model (0: learn while labeling).
     #[arg(long, default_value_t = 30)]
     pub ground_warmup_frames: usize,
-    /// Write bird's-eye PNGs of labeled frames into this directory.
+    /// Write bird's-eye PNGs of labeled frames into this directory. With `--method refined` a
+    /// frame's labels are known only once every track through it has ended, so its rendered
+    /// frames are held (points and all) and drawn after the last frame.
     #[arg(long)]
     pub render: Option<PathBuf>,
     /// With --render: every N-th frame.
@@ -825,6 +827,10 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let mut boxes = 0_u64;
     let log_every = (expected / 10).max(20);
     let pass_start = Instant::now();
+    // Frames to render once every label is known (offline refinement labels a frame when the
+    // tracks through it end, after the frame has gone by): path, frame, title.
+    let defer_render = matches!(args.method, Method::Refined);
+    let mut deferred: Vec<(PathBuf, SyncFrame, String)> = Vec::new();
     let bag_error = for_each_frame(&reader, &mut src, max_gap_ns, None, &mut missing, |f| {
         let t = Instant::now();
         let (objects, stats) = discoverer.process(&f);
@@ -852,7 +858,12 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
                     "(ground: per-frame)"
                 }
             );
-            render_frame(&dir.join(format!("{token}.png")), &f, &b, gt_boxes, &title)?;
+            let path = dir.join(format!("{token}.png"));
+            if defer_render {
+                deferred.push((path, f.clone(), title));
+            } else {
+                render_frame(&path, &f, &b, gt_boxes, &title)?;
+            }
         }
         // Offline refinement may already have labeled this frame (a track that ended here).
         labels
@@ -891,6 +902,15 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
                 .then(a.translation[0].total_cmp(&b.translation[0]))
                 .then(a.translation[1].total_cmp(&b.translation[1]))
         });
+    }
+    for (path, frame, title) in &deferred {
+        let token = DetectionFile::token(frame.stamp_ns);
+        let pred = labels.results.get(&token).map_or(&[][..], |v| v.as_slice());
+        let gt_boxes = gt
+            .as_ref()
+            .and_then(|g| g.results.get(&token))
+            .map_or(&[][..], |v| v.as_slice());
+        render_frame(path, frame, pred, gt_boxes, title)?;
     }
     if let Some(e) = &bag_error {
         tracing::warn!(
