@@ -40,7 +40,8 @@ pub struct IcpParams {
     /// instances are already in their boxes' frames, so a larger rotation is a failed alignment).
     pub max_rotation_rad: f64,
     /// Correspondences are nearest in `(x, y, height_weight * z)` when both clouds carry heights
-    /// (0: in BEV alone); the transform stays planar. Default 0. Offline refinement with 1 on the
+    /// (0: in BEV alone; online refinement passes none); the transform stays planar, the gate
+    /// and `IcpResult::rmse_m` count the weighted height difference too. Default 0. Offline refinement with 1 on the
     /// crossing (a car's cabin then matches its cabin, its body its body): NDS up on all six
     /// runs measured (`rsu demo`'s bag 95.17 -> 96.12, AOE 0.112 -> 0.010; in-process seeds
     /// 20240917 / 1-4 by 0.8-3.1 points), but ASE and ATE mixed (the bag's 0.024 -> 0.038 and
@@ -163,8 +164,9 @@ impl BevTarget {
 
     /// The nearest target point within squared distance `max_sq` of `q`: its index, the point
     /// and the squared distance.
-    /// With `qz` (the query's height times the weight `w`) and target heights, the distance
-    /// counts `w` times the height difference too (not on the k-d tree's fallback path).
+    /// With `qz` (the query's height and the weight `w`) and target heights, the distance counts
+    /// `w` times the height difference too (not on the k-d tree's fallback path, taken when a
+    /// target point is not finite).
     fn nearest_within(
         &self,
         q: [f64; 2],

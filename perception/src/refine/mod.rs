@@ -109,7 +109,7 @@ pub struct RefineParams {
     /// online row is the same to 0.001 but for NDS 0.712 -> 0.713 and AOE 0.576 -> 0.574.
     pub online_heading_points: usize,
     /// Height of the box: the top face, the median of the aggregate's heights above the ground
-    /// within `edge_band_m` below their `height_quantile` quantile, in [0.5, 1]. Default 0.99
+    /// from `edge_band_m` below their `height_quantile` quantile up, in [0.5, 1]. Default 0.99
     /// (the maximum sits on range noise: on the 10 s crossing, offline ASE 0.086 with 1.0, 0.067
     /// with 0.99, when the quantile itself was the top; the band then took the demo's offline
     /// ASE from 0.040 to 0.037).
@@ -124,11 +124,12 @@ pub struct RefineParams {
     pub edge_band_m: f64,
     /// The faces of an aggregate's box come from horizontal slices this thick, each face from the
     /// outermost slices with enough points (a cabin is narrower than the body under it; see
-    /// `offline::aggregate_faces`), metres; 0: all heights together. Default 0.4. Measured with
-    /// the top-face band, 0 -> 0.4 m: `rsu demo`'s crossing offline ASE 0.037 -> 0.024, NDS
-    /// 94.94 -> 95.06, online ASE 0.101 -> 0.085; in-process on the crossing with seeds 1-4 ASE
-    /// 0.040 / 0.042 / 0.032 / 0.077 -> 0.024 / 0.036 / 0.030 / 0.072, with the devkit's ATE up
-    /// 0.000-0.018 m (the fixed-size pose places a box side at the mean of body and cabin points).
+    /// `offline::aggregate_faces`), and the fixed-size poses fit the points at the heights of the
+    /// slices whose sides lie on the box's, metres; 0: all heights together (ignored, as the
+    /// bands are, with an `extent_quantile` of 0). Default 0.4. Measured with the top-face band,
+    /// 0 -> 0.4 m (before the poses used the side heights): `rsu demo`'s crossing offline ASE
+    /// 0.037 -> 0.024, NDS 94.94 -> 95.06, online ASE 0.101 -> 0.085; in-process on the crossing
+    /// with seeds 1-4 ASE 0.040 / 0.042 / 0.032 / 0.077 -> 0.024 / 0.036 / 0.030 / 0.072.
     pub face_slice_m: f64,
     /// Offline: each end face of the box is also placed at this quantile of the aligned
     /// instances' own extreme projections, and the more outlying estimate is kept
@@ -227,6 +228,9 @@ impl RefineParams {
         }
         if self.heading_min_moving_frames < 1 {
             return bad("heading_min_moving_frames", "must be at least 1");
+        }
+        if !(self.icp.height_weight.is_finite() && self.icp.height_weight >= 0.0) {
+            return bad("icp.height_weight", "must be finite and non-negative");
         }
         if self.icp.max_iterations == 0 {
             return bad("icp.max_iterations", "must be at least 1");

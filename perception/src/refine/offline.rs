@@ -23,7 +23,8 @@ const HEADING_MEMORY: usize = 5;
 /// The growing aggregate's ICP target is rebuilt after every this many added instances (and
 /// after each of the first ones).
 const GROWING_TARGET_EVERY: usize = 5;
-/// Instances with fewer points do not place faces ([`fit_to_instances`]).
+/// Instances with fewer points do not place faces ([`fit_to_instances`]), nor fewer points at
+/// the side heights their poses ([`Instance::side_points`]).
 const MIN_FACE_POINTS: usize = 10;
 /// Slices of an aggregate with fewer points do not place faces ([`aggregate_faces`]).
 const MIN_SLICE_POINTS: usize = 20;
@@ -150,12 +151,19 @@ fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)>
     if band_m <= 0.0 {
         return Some((lo, hi));
     }
-    // `values` is sorted by `quantile`: the band below `lo + band_m` is a prefix, the one above
-    // `hi - band_m` a suffix.
-    let lo_band = &values[..values.partition_point(|v| *v <= lo + band_m)];
-    let hi_band = &values[values.partition_point(|v| *v < hi - band_m)..];
+    // `values` is sorted by `quantile`; comparisons leave a NaN out of both bands.
+    let lo_band: Vec<f64> = values
+        .iter()
+        .copied()
+        .filter(|v| *v <= lo + band_m)
+        .collect();
+    let hi_band: Vec<f64> = values
+        .iter()
+        .copied()
+        .filter(|v| *v >= hi - band_m)
+        .collect();
     let median = |v: &[f64]| v.get(v.len() / 2).copied();
-    Some((median(lo_band)?, median(hi_band)?))
+    Some((median(&lo_band)?, median(&hi_band)?))
 }
 
 /// How the faces of a box are placed on its points ([`RefineParams`]' `height_quantile`,
@@ -179,7 +187,8 @@ impl FaceParams {
     }
 
     /// The top face: the `height_quantile` quantile of the heights, moved to the median of the
-    /// heights within `edge_band_m` below it (the roof's points scatter around it like a side's).
+    /// heights from `edge_band_m` below it up (the roof's points scatter around it like a
+    /// side's).
     fn top(&self, points: &[[f32; 3]]) -> Option<f64> {
         let mut z: Vec<f64> = points.iter().map(|p| f64::from(p[2])).collect();
         let (_, top) = face_positions(&mut z, 1.0 - self.height_quantile, self.edge_band_m)?;
@@ -222,12 +231,7 @@ pub(super) fn fit_aggregate(
         });
     }
     let f = aggregate_faces(points, b.yaw, faces)?;
-    let (from_box, size_lwh_m) = box_from_faces(b.yaw, f.along, f.across, height);
-    Some(AggregateBox {
-        from_box,
-        size_lwh_m,
-        sides_z_m: f.sides_z_m,
-    })
+    Some(aggregate_box(b.yaw, f.along, f, height))
 }
 
 /// The faces of an aggregate ([`aggregate_faces`]).
@@ -340,12 +344,25 @@ fn aggregate_faces(points: &[[f32; 3]], yaw: f64, faces: &FaceParams) -> Option<
         .clone()
         .min()
         .zip(on_sides.max())
-        .map(|(a, b)| [a as f64 * slice_m, (b + 1) as f64 * slice_m]);
+        .map(|(a, b)| [a as f64 * slice_m, b.saturating_add(1) as f64 * slice_m]);
     Some(Faces {
         along,
         across,
         sides_z_m,
     })
+}
+
+/// The [`AggregateBox`] between the faces `along` (`faces.along`, or moved) and `faces.across`.
+/// The side heights are those of the faces across the heading, so none when the across extent
+/// is the longer and the box turns by pi/2 ([`box_from_faces`]).
+fn aggregate_box(yaw: f64, along: (f64, f64), faces: Faces, height_m: f64) -> AggregateBox {
+    let turned = faces.across.1 - faces.across.0 > along.1 - along.0;
+    let (from_box, size_lwh_m) = box_from_faces(yaw, along, faces.across, height_m);
+    AggregateBox {
+        from_box,
+        size_lwh_m,
+        sides_z_m: faces.sides_z_m.filter(|_| !turned),
+    }
 }
 
 /// The box between the faces `(lo, hi)` along and across the heading `yaw`, its length the longer
@@ -371,8 +388,7 @@ fn box_from_faces(
     )
 }
 
-/// The box of an aligned tracklet (object frame of the reference): `ref_from_box` and
-/// `[l, w, h]`. The heading comes from the L-shape search on the aggregate; the height is the
+/// The box of an aligned tracklet, in the object frame of the reference. The heading comes from the L-shape search on the aggregate; the height is the
 /// aggregate's top face ([`FaceParams::top`]), at most the median instance's top. Each end face
 /// (along the length) is the more outlying of two estimates: the aggregate's face
 /// ([`aggregate_faces`]) and the `face_quantile` quantile of the instances' own extreme projections (the `1 - face_quantile` one
@@ -413,12 +429,7 @@ pub(super) fn fit_to_instances(
     );
     let f = aggregate_faces(agg, b.yaw, faces)?;
     let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
-    let (from_box, size_lwh_m) = box_from_faces(b.yaw, along, f.across, height);
-    Some(AggregateBox {
-        from_box,
-        size_lwh_m,
-        sides_z_m: f.sides_z_m,
-    })
+    Some(aggregate_box(b.yaw, along, f, height))
 }
 
 /// The pose of the fixed-size box of an instance: propagated `site_from_object * object_from_ref
