@@ -8,7 +8,7 @@ use crate::discovery::DiscoveredObject;
 use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
 
 use super::geom::{Pose2, cap_points, quantile, stride_subsample};
-use super::icp::{BevTarget, icp_bev_with_heights};
+use super::icp::{BevTarget, IcpParams, icp_bev_with_heights};
 use super::pose::fit_fixed_size_pose;
 use super::traffic::TrafficField;
 use super::{
@@ -465,14 +465,18 @@ pub(super) fn instance_box_pose(
     }
 }
 
-/// Heights of 3D points.
-pub(super) fn heights_of(points: &[[f32; 3]]) -> Vec<f64> {
-    points.iter().map(|p| f64::from(p[2])).collect()
+/// Heights of 3D points for an ICP with `params` (none when it does not weigh them).
+pub(super) fn heights_of(points: &[[f32; 3]], params: &IcpParams) -> Vec<f64> {
+    if params.height_weight > 0.0 {
+        points.iter().map(|p| f64::from(p[2])).collect()
+    } else {
+        Vec::new()
+    }
 }
 
-/// The ICP target of 3D points: their BEV and heights.
-pub(super) fn bev_target(points: &[[f32; 3]]) -> BevTarget {
-    BevTarget::with_heights(bev_of(points), heights_of(points))
+/// The ICP target of 3D points: their BEV, and their heights when `params` weighs them.
+pub(super) fn bev_target(points: &[[f32; 3]], params: &IcpParams) -> BevTarget {
+    BevTarget::with_heights(bev_of(points), heights_of(points, params))
 }
 
 /// BEV of 3D points.
@@ -667,7 +671,7 @@ fn refine_tracklet(
     };
     match params.align {
         AlignTarget::Reference => {
-            let target = bev_target(&instances[reference].1.local);
+            let target = bev_target(&instances[reference].1.local, &params.icp);
             for (i, (_, inst)) in instances.iter().enumerate() {
                 if i == reference || inst.length_m > max_length_m {
                     continue;
@@ -675,7 +679,7 @@ fn refine_tracklet(
                 let r = icp_bev_with_heights(
                     &target,
                     &inst.local_bev(),
-                    &heights_of(&inst.local),
+                    &heights_of(&inst.local, &params.icp),
                     Pose2::IDENTITY,
                     &params.icp,
                 );
@@ -700,7 +704,7 @@ fn refine_tracklet(
                     order.push((reference + d, reference + d - 1));
                 }
             }
-            let mut target = bev_target(&agg);
+            let mut target = bev_target(&agg, &params.icp);
             let mut last_init = vec![Pose2::IDENTITY; n];
             let mut added = 0_usize;
             for (i, towards) in order {
@@ -717,7 +721,7 @@ fn refine_tracklet(
                 let r = icp_bev_with_heights(
                     &target,
                     &inst.local_bev(),
-                    &heights_of(&inst.local),
+                    &heights_of(&inst.local, &params.icp),
                     init,
                     &params.icp,
                 );
@@ -731,7 +735,7 @@ fn refine_tracklet(
                         if agg.len() > 2 * params.max_aggregate_points {
                             agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
                         }
-                        target = bev_target(&agg);
+                        target = bev_target(&agg, &params.icp);
                     }
                 }
             }
