@@ -193,10 +193,10 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
 
     // What offline refinement achieves against discovery alone (the targets are NDS
-    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). Measured: NDS +45.6 % (+30.6 %
+    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). Measured: NDS +46.2 % (+31.3 %
     // without the attribute term: discovery carries no attributes, the refined labels
-    // moving / stopped / parked), ATE -61.0 %, ASE -22.5 %, AOE -89.6 %, mAP +1.8 points, AVE
-    // 1.744 -> 0.080 m/s. Most of the AOE left is one car parked facing against the traffic
+    // moving / stopped / parked), ATE -65.2 %, ASE -49.1 %, AOE -89.7 %, mAP +2.3 points, AVE
+    // 1.744 -> 0.074 m/s. Most of the AOE left is one car parked facing against the traffic
     // beside it (the scenario places it so), which the traffic context turns the wrong way.
     // The asserts sit a little inside those figures, so a regression shows.
     assert!(
@@ -234,9 +234,10 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
         offline.ate_m,
         disc.ate_m
     );
-    // ASE falls (by 37 % here; the faces of the body's slices, not of the narrower cabin).
+    // ASE falls (by 49 % here: the faces of the body's slices, not of the narrower cabin, and
+    // no wider than the instances' own widths).
     assert!(
-        offline.ase < 0.75 * disc.ase,
+        offline.ase < 0.6 * disc.ase,
         "ASE {} vs {}",
         offline.ase,
         disc.ase

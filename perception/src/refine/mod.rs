@@ -137,6 +137,15 @@ pub struct RefineParams {
     /// online refinement always uses). Default 0.5 (the median instance; on the 10 s crossing
     /// offline ATE 0.122 -> 0.098 m and ASE 0.067 -> 0.051; 0.3 / 0.4 gave ASE 0.055 / 0.053).
     pub instance_face_quantile: Option<f64>,
+    /// Offline: the box is no wider than this quantile of the instances' own widths, in (0, 1];
+    /// `None`: the aggregate's width alone. An instance's width is the extent of its points
+    /// across its own box (min to max), so it is free of the alignment's errors: an aggregate of
+    /// sparse views grows wider when the ICP turns or slides them (the two cars 50 m out seen
+    /// end-on on `rsu demo`'s crossing: 2.03 and 1.99 m against 1.80, while 90 % of their
+    /// instances span at most 1.81 and 1.82). A view of one side only is narrower, which a high
+    /// quantile lets through; range noise and merged clutter make instances wider, which leaves
+    /// the aggregate's width. Default 0.9.
+    pub instance_width_quantile: Option<f64>,
     /// Offline velocity source. Default: the Theil-Sen line over 5 frames each side (10 s of the
     /// default crossing, `stationary_speed_mps` 0.5: a least-squares line over 3 frames gave AVE
     /// 0.159, Theil-Sen over 3 / 5 frames 0.129 / 0.098).
@@ -200,6 +209,7 @@ impl Default for RefineParams {
             edge_band_m: 0.1,
             face_slice_m: 0.4,
             instance_face_quantile: Some(0.5),
+            instance_width_quantile: Some(0.9),
             velocity: VelocitySource::Centred { half_window: 5 },
             trajectory_outlier_m: Some(0.3),
             heading_min_speed_mps: 1.5,
@@ -277,6 +287,11 @@ impl RefineParams {
             && !(q > 0.0 && q <= 0.5)
         {
             return bad("instance_face_quantile", "must be in (0, 0.5]");
+        }
+        if let Some(q) = self.instance_width_quantile
+            && !(q > 0.0 && q <= 1.0)
+        {
+            return bad("instance_width_quantile", "must be in (0, 1]");
         }
         if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
             return bad("edge_band_m", "must be finite and non-negative");

@@ -133,6 +133,26 @@ impl Instance {
         }
     }
 
+    /// Extents of the points along and across the instance's own box (min to max), metres;
+    /// `None` with fewer than `MIN_FACE_POINTS` points.
+    pub fn own_extents_m(&self) -> Option<[f64; 2]> {
+        if self.local.len() < MIN_FACE_POINTS {
+            return None;
+        }
+        let mut e = [
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for p in &self.local {
+            let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+            e = [e[0].min(x), e[1].max(x), e[2].min(y), e[3].max(y)];
+        }
+        let extents = [e[1] - e[0], e[3] - e[2]];
+        extents.iter().all(|v| v.is_finite()).then_some(extents)
+    }
+
     /// BEV of the local points.
     pub fn local_bev(&self) -> Vec<[f64; 2]> {
         self.local
@@ -213,11 +233,14 @@ pub(super) struct AggregateBox {
 /// comes from the L-shape search, on every k-th point when there are more than `heading_points`
 /// (0: all); the faces along and across it come from [`aggregate_faces`] (with `extent_quantile`
 /// 0 and all points searched: the L-shape's own min-max box), so a few stray points of a
-/// misaligned instance do not inflate the box; the top from [`FaceParams::top`].
+/// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With a
+/// `width_cap` the box is no wider than the instances' own widths allow ([`WidthCap::apply`];
+/// not with an `extent_quantile` of 0).
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     faces: &FaceParams,
     heading_points: usize,
+    width_cap: Option<WidthCap<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
     let search = stride_subsample(&idx, heading_points);
@@ -230,7 +253,11 @@ pub(super) fn fit_aggregate(
             sides_z_m: None,
         });
     }
-    let f = aggregate_faces(points, b.yaw, faces)?;
+    let mut f = aggregate_faces(points, b.yaw, faces)?;
+    if let Some(cap) = width_cap {
+        let along = f.along;
+        cap.apply(&mut f, b.yaw, along);
+    }
     Some(aggregate_box(b.yaw, f.along, f, height))
 }
 
@@ -397,11 +424,15 @@ fn box_from_faces(
 /// median extreme does not. The side faces are the aggregate's: an instance's small rotation
 /// error widens its own extent across, which the median of instances would keep. Instances with
 /// fewer than `MIN_FACE_POINTS` points are skipped.
+///
+/// With a `width_cap` the box is no wider than the instances' own widths allow
+/// ([`WidthCap::apply`]).
 pub(super) fn fit_to_instances(
     agg: &[[f32; 3]],
     instances: &[Vec<[f32; 3]>],
     faces: &FaceParams,
     face_quantile: f64,
+    width_cap: Option<WidthCap<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..agg.len() as u32).collect();
     let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
@@ -427,9 +458,41 @@ pub(super) fn fit_to_instances(
         quantile(&mut lo1, face_quantile)?,
         quantile(&mut hi1, 1.0 - face_quantile)?,
     );
-    let f = aggregate_faces(agg, b.yaw, faces)?;
+    let mut f = aggregate_faces(agg, b.yaw, faces)?;
     let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
+    if let Some(cap) = width_cap {
+        cap.apply(&mut f, b.yaw, along);
+    }
     Some(aggregate_box(b.yaw, along, f, height))
+}
+
+/// The instances' own widths a box is capped at ([`RefineParams::instance_width_quantile`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct WidthCap<'a> {
+    /// Each instance's extents along and across its own box ([`Instance::own_extents_m`]).
+    pub extents_m: &'a [[f64; 2]],
+    /// The quantile of them the box's width is capped at.
+    pub quantile: f64,
+}
+
+impl WidthCap<'_> {
+    /// Moves the side faces of `faces` (across `yaw`, in the aggregate's frame) in by the same
+    /// amount each until the width is the quantile of the instances' extents across the box:
+    /// along their own boxes' y axes, or x when the box is turned by about pi/2 from the
+    /// aggregate's frame. Nothing changes when the box is narrower already, or when its across
+    /// extent is the longer (the box then turns, [`box_from_faces`]).
+    fn apply(&self, faces: &mut Faces, yaw: f64, along: (f64, f64)) {
+        let axis = usize::from(wrap_half_pi(yaw).abs() < std::f64::consts::FRAC_PI_4);
+        let mut widths: Vec<f64> = self.extents_m.iter().map(|e| e[axis]).collect();
+        let (lo, hi) = faces.across;
+        if let Some(cap) = quantile(&mut widths, self.quantile)
+            && hi - lo > cap
+            && hi - lo <= along.1 - along.0
+        {
+            let mid = 0.5 * (lo + hi);
+            faces.across = (mid - 0.5 * cap, mid + 0.5 * cap);
+        }
+    }
 }
 
 /// The pose of the fixed-size box of an instance: propagated `site_from_object * object_from_ref
@@ -742,6 +805,14 @@ fn refine_tracklet(
         }
     }
     let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
+    let own: Vec<[f64; 2]> = instances
+        .iter()
+        .filter_map(|(_, inst)| inst.own_extents_m())
+        .collect();
+    let cap = params.instance_width_quantile.map(|quantile| WidthCap {
+        extents_m: &own,
+        quantile,
+    });
     let fitted = match params.instance_face_quantile {
         Some(q) => {
             let in_ref: Vec<Vec<[f32; 3]>> = instances
@@ -759,9 +830,9 @@ fn refine_tracklet(
                         .collect()
                 })
                 .collect();
-            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q)
+            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q, cap)
         }
-        None => fit_aggregate(&agg, &FaceParams::of(params), 0),
+        None => fit_aggregate(&agg, &FaceParams::of(params), 0, cap),
     };
     let Some(fitted) = fitted else {
         return Ok(None);

@@ -34,7 +34,7 @@
 //!   length filter is possible; a coasting frame gets the last refined pose moved by the velocity
 //!   (extrapolation) instead of an interpolation.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 
 use rayon::prelude::*;
 
@@ -44,7 +44,7 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{
-    AggregateBox, FaceParams, Instance, bev_of, fit_aggregate, instance_box_pose,
+    AggregateBox, FaceParams, Instance, WidthCap, bev_of, fit_aggregate, instance_box_pose,
 };
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
@@ -53,6 +53,9 @@ use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 const NS_PER_S: f64 = 1e9;
 /// Per-frame decay of [`OnlineTrack::heading`].
 const HEADING_DECAY: f64 = 0.7;
+/// Instances whose own extents a track keeps for its width cap ([`RefineParams::instance_width_quantile`]):
+/// the last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
+const WIDTH_MEMORY: usize = 100;
 
 #[derive(Debug, Clone)]
 struct OnlineTrack {
@@ -76,6 +79,8 @@ struct OnlineTrack {
     heading: [f64; 2],
     /// Centre of the track's first refined box, site frame.
     first_centre: Option<[f64; 2]>,
+    /// Own extents of the last `WIDTH_MEMORY` instances ([`Instance::own_extents_m`]).
+    extents_m: VecDeque<[f64; 2]>,
 }
 
 impl OnlineTrack {
@@ -189,6 +194,20 @@ impl OnlineRefiner {
     }
 }
 
+/// The box of `points` (an aggregate in a track's frame), no wider than the own widths of the
+/// track's recent instances `extents_m` allow.
+fn fit_track(
+    points: &[[f32; 3]],
+    extents_m: &mut VecDeque<[f64; 2]>,
+    p: &RefineParams,
+) -> Option<AggregateBox> {
+    let cap = p.instance_width_quantile.map(|quantile| WidthCap {
+        extents_m: extents_m.make_contiguous(),
+        quantile,
+    });
+    fit_aggregate(points, &FaceParams::of(p), p.online_heading_points, cap)
+}
+
 /// One track's step of a frame: its next state (`None`: no state yet) and its box, if any.
 fn step_track(
     p: &RefineParams,
@@ -242,9 +261,8 @@ fn step_track(
     let mut track = match track {
         Some(track) => track,
         None => {
-            let Some(fitted) =
-                fit_aggregate(&inst.local, &FaceParams::of(p), p.online_heading_points)
-            else {
+            let mut extents_m: VecDeque<[f64; 2]> = inst.own_extents_m().into_iter().collect();
+            let Some(fitted) = fit_track(&inst.local, &mut extents_m, p) else {
                 return (None, None);
             };
             OnlineTrack {
@@ -260,9 +278,18 @@ fn step_track(
                 moved: false,
                 heading: [0.0, 0.0],
                 first_centre: None,
+                extents_m,
             }
         }
     };
+    if track.hits > 0
+        && let Some(e) = inst.own_extents_m()
+    {
+        if track.extents_m.len() == WIDTH_MEMORY {
+            track.extents_m.pop_front();
+        }
+        track.extents_m.push_back(e);
+    }
     track.hits += 1;
     track.score_sum += inst.score;
     if velocity_mps[0].hypot(velocity_mps[1]) >= p.stationary_speed_mps {
@@ -302,11 +329,7 @@ fn step_track(
             }
             if refit {
                 track.target = BevTarget::new(bev_of(&track.aggregate));
-                if let Some(fitted) = fit_aggregate(
-                    &track.aggregate,
-                    &FaceParams::of(p),
-                    p.online_heading_points,
-                ) {
+                if let Some(fitted) = fit_track(&track.aggregate, &mut track.extents_m, p) {
                     track.fitted = fitted;
                 }
             }

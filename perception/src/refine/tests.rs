@@ -225,6 +225,14 @@ fn invalid_parameter_names_its_key() {
     };
     let e = OnlineRefiner::new(params).unwrap_err().to_string();
     assert!(e.contains("online_heading_points"), "{e}");
+    for q in [0.0, 1.5, f64::NAN] {
+        let params = RefineParams {
+            instance_width_quantile: Some(q),
+            ..RefineParams::default()
+        };
+        let e = OnlineRefiner::new(params).unwrap_err().to_string();
+        assert!(e.contains("instance_width_quantile"), "{e}");
+    }
 }
 
 #[test]
@@ -242,8 +250,8 @@ fn heading_search_on_a_subset_keeps_the_aggregate_box() {
             edge_band_m: 0.1,
             slice_m: 0.4,
         };
-        let all = offline::fit_aggregate(&agg, &faces, 0).unwrap();
-        let sub = offline::fit_aggregate(&agg, &faces, 150).unwrap();
+        let all = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+        let sub = offline::fit_aggregate(&agg, &faces, 150, None).unwrap();
         let (pose_all, size_all) = (all.from_box, all.size_lwh_m);
         let (pose_sub, size_sub) = (sub.from_box, sub.size_lwh_m);
         assert!(
@@ -300,7 +308,9 @@ fn mixed_sides(points: &[[f32; 3]]) -> Option<[f64; 2]> {
         edge_band_m: 0.1,
         slice_m: 0.0,
     };
-    offline::fit_aggregate(points, &faces, 0).unwrap().sides_z_m
+    offline::fit_aggregate(points, &faces, 0, None)
+        .unwrap()
+        .sides_z_m
 }
 
 #[test]
@@ -313,9 +323,9 @@ fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
         edge_band_m: 0.1,
         slice_m,
     };
-    let fitted = offline::fit_aggregate(&points, &faces(0.4), 0).unwrap();
+    let fitted = offline::fit_aggregate(&points, &faces(0.4), 0, None).unwrap();
     let sliced = fitted.size_lwh_m;
-    let mixed = offline::fit_aggregate(&points, &faces(0.0), 0)
+    let mixed = offline::fit_aggregate(&points, &faces(0.0), 0, None)
         .unwrap()
         .size_lwh_m;
     // All heights together, the sides' bands take in the cabin's sides 5 cm inside the body's
@@ -330,6 +340,136 @@ fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
     let [z0, z1] = fitted.sides_z_m.expect("side slices");
     assert!(z0.abs() < 1e-9 && (z1 - 1.2).abs() < 1e-9, "{z0} {z1}");
     assert_eq!(mixed_sides(&points), None);
+}
+
+/// `points` turned by `yaw_rad` about the origin.
+fn turned(points: &[[f32; 3]], yaw_rad: f64) -> Vec<[f32; 3]> {
+    let r = Pose2::new(0.0, 0.0, yaw_rad);
+    points
+        .iter()
+        .map(|p| {
+            let q = r.apply([f64::from(p[0]), f64::from(p[1])]);
+            [q[0] as f32, q[1] as f32, p[2]]
+        })
+        .collect()
+}
+
+/// The faces of the default refinement.
+fn default_faces() -> offline::FaceParams {
+    offline::FaceParams::of(&RefineParams::default())
+}
+
+#[test]
+fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
+    // Nine views of the car, aligned with rotation errors up to 5 degrees (as the ICP leaves
+    // sparse views seen end-on): the aggregate grows wider, each view alone does not.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 5);
+    let views: Vec<Vec<[f32; 3]>> = (0..9).map(|_| car_with_cabin(&mut rng)).collect();
+    let mut agg = Vec::new();
+    for (k, v) in views.iter().enumerate() {
+        agg.extend(turned(v, (k as f64 - 4.0).to_radians() * 1.25));
+    }
+    let own: Vec<[f64; 2]> = views
+        .iter()
+        .map(|v| {
+            let (x, y): (Vec<f64>, Vec<f64>) =
+                v.iter().map(|p| (f64::from(p[0]), f64::from(p[1]))).unzip();
+            let extent = |a: &[f64]| {
+                a.iter().copied().fold(f64::NEG_INFINITY, f64::max)
+                    - a.iter().copied().fold(f64::INFINITY, f64::min)
+            };
+            [extent(&x), extent(&y)]
+        })
+        .collect();
+    let faces = default_faces();
+    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let cap = offline::WidthCap {
+        extents_m: &own,
+        quantile: 0.9,
+    };
+    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
+    assert!(plain.size_lwh_m[1] > 1.9, "{:?}", plain.size_lwh_m);
+    // The views' own widths: 1.8 m and the noise of their extreme points (2 cm each side).
+    assert!(
+        (capped.size_lwh_m[1] - 1.8).abs() < 0.05,
+        "{:?}",
+        capped.size_lwh_m
+    );
+    // Only the width moves, and both sides by the same amount.
+    assert_eq!(capped.size_lwh_m[0], plain.size_lwh_m[0]);
+    assert_eq!(capped.size_lwh_m[2], plain.size_lwh_m[2]);
+    let (a, b) = (capped.from_box, plain.from_box);
+    assert!((a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9);
+    assert_eq!(a.yaw_rad, b.yaw_rad);
+    // The same through the offline fit with the instances' end faces.
+    let in_ref: Vec<Vec<[f32; 3]>> = views
+        .iter()
+        .enumerate()
+        .map(|(k, v)| turned(v, (k as f64 - 4.0).to_radians() * 1.25))
+        .collect();
+    let fitted = offline::fit_to_instances(&agg, &in_ref, &faces, 0.5, Some(cap)).unwrap();
+    assert!(
+        (fitted.size_lwh_m[1] - capped.size_lwh_m[1]).abs() < 1e-9,
+        "{:?}",
+        fitted.size_lwh_m
+    );
+}
+
+#[test]
+fn width_cap_never_widens_a_box() {
+    // Instances wider than the aggregate (range noise, clutter merged into some) leave it.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 6);
+    let agg = car_with_cabin(&mut rng);
+    let faces = default_faces();
+    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let own = [[4.6, 1.95], [4.5, 1.9], [5.2, 2.6]];
+    let cap = offline::WidthCap {
+        extents_m: &own,
+        quantile: 0.5,
+    };
+    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
+    assert_eq!(capped, plain);
+}
+
+#[test]
+fn width_cap_reads_the_instances_lengthwise_axis_when_the_box_is_turned() {
+    // The reference's box was turned by pi/2 (its x across the car), and so are the instances
+    // aligned to it: their extents across the car are along their own x.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 7);
+    let agg = turned(&car_with_cabin(&mut rng), std::f64::consts::FRAC_PI_2);
+    let faces = default_faces();
+    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    assert!(
+        (wrap_half_pi(plain.from_box.yaw_rad).abs() - std::f64::consts::FRAC_PI_2).abs() < 0.05
+    );
+    let own = [[1.7, 4.5]; 3];
+    let cap = offline::WidthCap {
+        extents_m: &own,
+        quantile: 0.9,
+    };
+    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
+    assert!(
+        (capped.size_lwh_m[1] - 1.7).abs() < 1e-9,
+        "{:?} {:?}",
+        capped.size_lwh_m,
+        plain.size_lwh_m
+    );
+    assert_eq!(capped.size_lwh_m[0], plain.size_lwh_m[0]);
+}
+
+#[test]
+fn own_extents_are_those_of_the_instance_in_its_box() {
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 8);
+    let params = RefineParams::default();
+    let object = car(&mut rng, 10.0, -3.0, 0.6, 0.3);
+    let inst = offline::Instance::new(&object, 0.6, [0.0, 0.0], &params);
+    let [l, w] = inst.own_extents_m().expect("extents");
+    assert!((l - 4.5).abs() < 0.03 && (w - 1.8).abs() < 0.03, "{l} {w}");
+    let mut sparse = object.clone();
+    sparse.points.truncate(5);
+    sparse.num_points = 5;
+    let inst = offline::Instance::new(&sparse, 0.6, [0.0, 0.0], &params);
+    assert_eq!(inst.own_extents_m(), None);
 }
 
 #[test]
