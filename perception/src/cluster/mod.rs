@@ -1,4 +1,4 @@
-//! Clustering: exact grid DBSCAN ([`dbscan`]) and the paper's multi-scale clustering ([`multiscale`]).
+//! Clustering: exact grid DBSCAN ([`dbscan()`]) and the paper's multi-scale clustering ([`multiscale`]).
 //!
 //! Everything works on point indices into an `&[[f32; 3]]` (a [`crate::cloud::Cloud`]'s `xyz`) so that
 //! multi-scale runs cluster the remaining points without copying the cloud.

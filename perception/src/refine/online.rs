@@ -17,6 +17,8 @@
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
+//! - the width cap ([`RefineParams::instance_width_quantile`]) takes the quantile over the track's
+//!   last `WIDTH_MEMORY` instances, not over the whole tracklet;
 //! - the velocity is the tracker's Kalman velocity (causal), not a line through refined centres;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent

@@ -45,7 +45,7 @@ pub struct FrameLabels {
 /// labeler keeps the frames a live track's history reaches back to, and of each kept frame only
 /// the objects some track matched (the others' points are dropped, their slots stay so detection
 /// indices hold): memory follows the longest live track, not the bag. The refined tracks equal
-/// [`refine_offline`] over [`Tracker::finish`]'s tracklets; they come out in the order the
+/// [`refine_offline`](super::refine_offline) over [`Tracker::finish`]'s tracklets; they come out in the order the
 /// tracks end, except that with `traffic_context` the tracks whose heading is not resolved wait
 /// (as boxes, without their points) for [`Labeler::finish`], where the traffic of the whole
 /// recording orients them.
