@@ -16,9 +16,8 @@ use std::time::Instant;
 
 use rsu_perception::discovery::DiscoveryParams;
 use rsu_perception::eval::{EvalConfig, EvalResult, evaluate};
-use rsu_perception::labels::DetectionBox;
-use rsu_perception::refine::{PipelineParams, RefineParams, labels_file, run_sequence};
-use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator, site_sync_frame};
+use rsu_perception::refine::{PipelineParams, RefineParams, run_simulated};
+use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
 use rsu_perception::track::TrackerParams;
 
 /// Frames per seed (10 s at 10 Hz).
@@ -38,29 +37,17 @@ fn figures(r: &EvalResult) -> [f64; 6] {
 fn run_seed(seed: u64) -> Result<[[f64; 6]; 3], Box<dyn Error>> {
     let scenario = Scenario::load(DEFAULT_SCENARIO)?;
     let mut sim = Simulator::new(scenario, seed)?;
-    let site = sim.site();
     let params = PipelineParams {
         discovery: DiscoveryParams {
             roi_range_m: ROI_RANGE_M,
             window_frames: 1,
             ..DiscoveryParams::default()
         },
-        num_sensors: site.sensors.len() as u32,
+        num_sensors: sim.site().sensors.len() as u32,
         tracker: TrackerParams::default(),
         refine: RefineParams::default(),
     };
-    let mut gt_boxes: Vec<DetectionBox> = Vec::new();
-    let mut stamps = Vec::new();
-    let frames = (0..FRAMES).map(|_| {
-        let f = sim.next_frame();
-        gt_boxes.extend(f.gt_boxes());
-        stamps.push(f.stamp_ns);
-        site_sync_frame(&f, &site)
-    });
-    let start = Instant::now();
-    let mut clock = || start.elapsed().as_secs_f64();
-    let res = run_sequence(frames, &params, &mut clock)?;
-    let gt = labels_file(&stamps, gt_boxes);
+    let (gt, res) = run_simulated(&mut sim, FRAMES, &params, &mut || 0.0)?;
     let cfg = EvalConfig {
         range_m: EVAL_RANGE_M,
         ..EvalConfig::default()

@@ -9,11 +9,11 @@ use std::time::Instant;
 use rsu_perception::discovery::DiscoveryParams;
 use rsu_perception::eval::mot::{MotConfig, MotResult, evaluate_mot};
 use rsu_perception::eval::{EvalConfig, EvalResult, evaluate};
-use rsu_perception::labels::{DetectionBox, DetectionFile};
+use rsu_perception::labels::DetectionFile;
 use rsu_perception::refine::{
-    PipelineParams, RefineParams, SequenceResult, labels_file, refine_offline, run_sequence,
+    PipelineParams, RefineParams, SequenceResult, labels_file, refine_offline, run_simulated,
 };
-use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator, site_sync_frame};
+use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
 use rsu_perception::track::TrackerParams;
 
 /// 10 s at 10 Hz.
@@ -26,29 +26,20 @@ const ROI_RANGE_M: f32 = 60.0;
 fn run() -> (DetectionFile, SequenceResult, PipelineParams) {
     let scenario = Scenario::load(DEFAULT_SCENARIO).expect("shipped scenario");
     let mut sim = Simulator::new(scenario, DEFAULT_SEED).expect("simulator");
-    let site = sim.site();
     let params = PipelineParams {
         discovery: DiscoveryParams {
             roi_range_m: ROI_RANGE_M,
             window_frames: 1,
             ..DiscoveryParams::default()
         },
-        num_sensors: site.sensors.len() as u32,
+        num_sensors: sim.site().sensors.len() as u32,
         tracker: TrackerParams::default(),
         refine: RefineParams::default(),
     };
-    let mut gt_boxes: Vec<DetectionBox> = Vec::new();
-    let mut stamps = Vec::new();
-    let frames = (0..SEQUENCE_FRAMES).map(|_| {
-        let f = sim.next_frame();
-        gt_boxes.extend(f.gt_boxes());
-        stamps.push(f.stamp_ns);
-        site_sync_frame(&f, &site)
-    });
     let start = Instant::now();
     let mut clock = || start.elapsed().as_secs_f64();
-    let result = run_sequence(frames, &params, &mut clock).expect("pipeline runs");
-    let gt = labels_file(&stamps, gt_boxes);
+    let (gt, result) =
+        run_simulated(&mut sim, SEQUENCE_FRAMES, &params, &mut clock).expect("pipeline runs");
     (gt, result, params)
 }
 
