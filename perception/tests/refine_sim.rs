@@ -184,9 +184,9 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
     );
 
     // What offline refinement achieves against discovery alone (the targets are NDS
-    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). Measured: NDS +46.2 % (+31.3 %
+    // +30 %, ATE -40 %, ASE -60 %, AOE -90 %, mAP not lower). Measured: NDS +46.3 % (+31.4 %
     // without the attribute term: discovery carries no attributes, the refined labels
-    // moving / stopped / parked), ATE -65.2 %, ASE -49.1 %, AOE -89.7 %, mAP +2.3 points, AVE
+    // moving / stopped / parked), ATE -65.1 %, ASE -55.1 %, AOE -89.7 %, mAP +2.3 points, AVE
     // 1.744 -> 0.074 m/s. Most of the AOE left is one car parked facing against the traffic
     // beside it (the scenario places it so), which the traffic context turns the wrong way.
     // The asserts sit a little inside those figures, so a regression shows.
@@ -225,10 +225,10 @@ fn offline_refinement_improves_discovery_on_the_simulated_crossing() {
         offline.ate_m,
         disc.ate_m
     );
-    // ASE falls (by 49 % here: the faces of the body's slices, not of the narrower cabin, and
-    // no wider than the instances' own widths).
+    // ASE falls (by 55 % here: the faces of the body's slices, not of the narrower cabin, and
+    // the width within the bounds of the instances' own widths).
     assert!(
-        offline.ase < 0.6 * disc.ase,
+        offline.ase < 0.5 * disc.ase,
         "ASE {} vs {}",
         offline.ase,
         disc.ase

@@ -137,7 +137,7 @@ pub struct RefineParams {
     /// online refinement always uses). Default 0.5 (the median instance; on the 10 s crossing
     /// offline ATE 0.122 -> 0.098 m and ASE 0.067 -> 0.051; 0.3 / 0.4 gave ASE 0.055 / 0.053).
     pub instance_face_quantile: Option<f64>,
-    /// Offline: the box is no wider than this quantile of the instances' own widths, in (0, 1];
+    /// The box is no wider than this quantile of the instances' own widths, in (0, 1];
     /// `None`: the aggregate's width alone. An instance's width is the extent of its points
     /// across its own box (min to max), so it is free of the alignment's errors: an aggregate of
     /// sparse views grows wider when the ICP turns or slides them (the two cars 50 m out seen
@@ -146,6 +146,16 @@ pub struct RefineParams {
     /// quantile lets through; range noise and merged clutter make instances wider, which leaves
     /// the aggregate's width. Default 0.9.
     pub instance_width_quantile: Option<f64>,
+    /// The box is no narrower than the median instance's own faces across its box, each face the
+    /// mean of the instance's points within this band of its extreme point, metres (> 0); `None`:
+    /// no floor. The aggregate's quantile moves inwards over a side that few points sample, most
+    /// of all when many instances repeat one view: a parked car's far side, of which each
+    /// instance holds a few points on the roof's edge, came out 1.73 m wide on `rsu demo`'s
+    /// crossing against 1.80 and the median instance's 1.80. Default 0.05 (`rsu demo`'s bag:
+    /// offline ASE 0.021 without, 0.023 / 0.019 / 0.016 / 0.020 / 0.021 with 0.02 / 0.03 / 0.05 /
+    /// 0.07 / 0.1 m; in-process over `examples/refine_seeds.rs`' five seeds, mean offline ASE
+    /// 0.027 -> 0.022, lower on every seed).
+    pub instance_side_band_m: Option<f64>,
     /// Offline velocity source. Default: the Theil-Sen line over 5 frames each side (10 s of the
     /// default crossing, `stationary_speed_mps` 0.5: a least-squares line over 3 frames gave AVE
     /// 0.159, Theil-Sen over 3 / 5 frames 0.129 / 0.098).
@@ -210,6 +220,7 @@ impl Default for RefineParams {
             face_slice_m: 0.4,
             instance_face_quantile: Some(0.5),
             instance_width_quantile: Some(0.9),
+            instance_side_band_m: Some(0.05),
             velocity: VelocitySource::Centred { half_window: 5 },
             trajectory_outlier_m: Some(0.3),
             heading_min_speed_mps: 1.5,
@@ -292,6 +303,11 @@ impl RefineParams {
             && !(q > 0.0 && q <= 1.0)
         {
             return bad("instance_width_quantile", "must be in (0, 1]");
+        }
+        if let Some(b) = self.instance_side_band_m
+            && !(b.is_finite() && b > 0.0)
+        {
+            return bad("instance_side_band_m", "must be finite and positive");
         }
         if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
             return bad("edge_band_m", "must be finite and non-negative");

@@ -133,24 +133,9 @@ impl Instance {
         }
     }
 
-    /// Extents of the points along and across the instance's own box (min to max), metres;
-    /// `None` with fewer than `MIN_FACE_POINTS` points.
-    pub fn own_extents_m(&self) -> Option<[f64; 2]> {
-        if self.local.len() < MIN_FACE_POINTS {
-            return None;
-        }
-        let mut e = [
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ];
-        for p in &self.local {
-            let (x, y) = (f64::from(p[0]), f64::from(p[1]));
-            e = [e[0].min(x), e[1].max(x), e[2].min(y), e[3].max(y)];
-        }
-        let extents = [e[1] - e[0], e[3] - e[2]];
-        extents.iter().all(|v| v.is_finite()).then_some(extents)
+    /// The extents of the instance's points along and across its own box ([`own_extents`]).
+    pub fn own_extents(&self, side_band_m: f64) -> Option<OwnExtents> {
+        own_extents(&self.local, side_band_m)
     }
 
     /// BEV of the local points.
@@ -233,14 +218,14 @@ pub(super) struct AggregateBox {
 /// comes from the L-shape search, on every k-th point when there are more than `heading_points`
 /// (0: all); the faces along and across it come from [`aggregate_faces`] (with `extent_quantile`
 /// 0 and all points searched: the L-shape's own min-max box), so a few stray points of a
-/// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With a
-/// `width_cap` the box is no wider than the instances' own widths allow ([`WidthCap::apply`];
+/// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With `width`
+/// bounds the width lies within those of the instances' own widths ([`WidthBounds::apply`];
 /// not with an `extent_quantile` of 0).
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     faces: &FaceParams,
     heading_points: usize,
-    width_cap: Option<WidthCap<'_>>,
+    width: Option<WidthBounds<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
     let search = stride_subsample(&idx, heading_points);
@@ -254,9 +239,8 @@ pub(super) fn fit_aggregate(
         });
     }
     let mut f = aggregate_faces(points, b.yaw, faces)?;
-    if let Some(cap) = width_cap {
-        let along = f.along;
-        cap.apply(&mut f, b.yaw, along);
+    if let Some(bounds) = width {
+        bounds.apply(f.along, &mut f.across, b.yaw);
     }
     Some(aggregate_box(b.yaw, f.along, f, height))
 }
@@ -425,14 +409,14 @@ fn box_from_faces(
 /// error widens its own extent across, which the median of instances would keep. Instances with
 /// fewer than `MIN_FACE_POINTS` points are skipped.
 ///
-/// With a `width_cap` the box is no wider than the instances' own widths allow
-/// ([`WidthCap::apply`]).
+/// With `width` bounds the width lies within those of the instances' own widths
+/// ([`WidthBounds::apply`]).
 pub(super) fn fit_to_instances(
     agg: &[[f32; 3]],
     instances: &[Vec<[f32; 3]>],
     faces: &FaceParams,
     face_quantile: f64,
-    width_cap: Option<WidthCap<'_>>,
+    width: Option<WidthBounds<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..agg.len() as u32).collect();
     let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
@@ -460,38 +444,111 @@ pub(super) fn fit_to_instances(
     );
     let mut f = aggregate_faces(agg, b.yaw, faces)?;
     let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
-    if let Some(cap) = width_cap {
-        cap.apply(&mut f, b.yaw, along);
+    if let Some(bounds) = width {
+        bounds.apply(along, &mut f.across, b.yaw);
     }
     Some(aggregate_box(b.yaw, along, f, height))
 }
 
-/// The instances' own widths a box is capped at ([`RefineParams::instance_width_quantile`]).
-#[derive(Debug, Clone, Copy)]
-pub(super) struct WidthCap<'a> {
-    /// Each instance's extents along and across its own box ([`Instance::own_extents_m`]).
-    pub extents_m: &'a [[f64; 2]],
-    /// The quantile of them the box's width is capped at.
-    pub quantile: f64,
+/// The extents of `points` (an instance in its own box's frame) along x and y ([`OwnExtents`]),
+/// the faces from the points within `side_band_m` of each extreme; `None` with fewer than
+/// `MIN_FACE_POINTS` points.
+pub(super) fn own_extents(points: &[[f32; 3]], side_band_m: f64) -> Option<OwnExtents> {
+    if points.len() < MIN_FACE_POINTS {
+        return None;
+    }
+    let axis = |k: usize| -> Option<(f64, f64)> {
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(f64::from(p[k])), hi.max(f64::from(p[k])))
+            });
+        // Sums and counts of the points within the band of each extreme.
+        let (mut lo_sum, mut lo_n, mut hi_sum, mut hi_n) = (0.0, 0_u32, 0.0, 0_u32);
+        for v in points.iter().map(|p| f64::from(p[k])) {
+            if v <= lo + side_band_m {
+                lo_sum += v;
+                lo_n += 1;
+            }
+            if v >= hi - side_band_m {
+                hi_sum += v;
+                hi_n += 1;
+            }
+        }
+        let faces = hi_sum / f64::from(hi_n) - lo_sum / f64::from(lo_n);
+        (hi - lo).is_finite().then_some((hi - lo, faces))
+    };
+    let (x, y) = (axis(0)?, axis(1)?);
+    Some(OwnExtents {
+        span_m: [x.0, y.0],
+        faces_m: [x.1, y.1],
+    })
 }
 
-impl WidthCap<'_> {
-    /// Moves the side faces of `faces` (across `yaw`, in the aggregate's frame) in by the same
-    /// amount each until the width is the quantile of the instances' extents across the box:
-    /// along their own boxes' y axes, or x when the box is turned by about pi/2 from the
-    /// aggregate's frame. Nothing changes when the box is narrower already, or when its across
-    /// extent is the longer (the box then turns, [`box_from_faces`]).
-    fn apply(&self, faces: &mut Faces, yaw: f64, along: (f64, f64)) {
-        let axis = usize::from(wrap_half_pi(yaw).abs() < std::f64::consts::FRAC_PI_4);
-        let mut widths: Vec<f64> = self.extents_m.iter().map(|e| e[axis]).collect();
-        let (lo, hi) = faces.across;
-        if let Some(cap) = quantile(&mut widths, self.quantile)
-            && hi - lo > cap
-            && hi - lo <= along.1 - along.0
-        {
-            let mid = 0.5 * (lo + hi);
-            faces.across = (mid - 0.5 * cap, mid + 0.5 * cap);
+/// An instance's extents in its own box's frame ([`Instance::own_extents`]), free of the
+/// alignment's errors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct OwnExtents {
+    /// From the lowest to the highest point, along x and y, metres.
+    pub span_m: [f64; 2],
+    /// Between the faces, each the mean of the points within a band of the extreme, along x and
+    /// y, metres (the extremes sit outside the faces by the range noise).
+    pub faces_m: [f64; 2],
+}
+
+/// The bounds the instances' own widths put on a box's ([`RefineParams::instance_width_quantile`],
+/// [`RefineParams::instance_side_band_m`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct WidthBounds<'a> {
+    /// The instances' own extents.
+    pub extents: &'a [OwnExtents],
+    /// The box is no wider than this quantile of the instances' spans across it.
+    pub cap_quantile: Option<f64>,
+    /// The box is no narrower than the median instance's faces across it.
+    pub floor: bool,
+}
+
+impl WidthBounds<'_> {
+    /// Moves the side faces `across` (across `yaw`, in the aggregate's frame) by the same amount
+    /// each until the width lies between the median instance's faces and the cap quantile of the
+    /// instances' spans (the cap wins where the two cross), both measured across the box: along
+    /// the instances' own y axes, or x when the box is turned by about pi/2 from the aggregate's
+    /// frame. Nothing moves when the across extent is the longer (the box then turns,
+    /// [`box_from_faces`]), and the floor does not make the box wider than it is long.
+    fn apply(&self, along: (f64, f64), across: &mut (f64, f64), yaw: f64) {
+        let length = along.1 - along.0;
+        let (lo, hi) = *across;
+        if hi - lo > length {
+            return;
         }
+        let axis = usize::from(wrap_half_pi(yaw).abs() < std::f64::consts::FRAC_PI_4);
+        let mut width = hi - lo;
+        if self.floor {
+            let mut faces: Vec<f64> = self.extents.iter().map(|e| e.faces_m[axis]).collect();
+            if let Some(floor) = quantile(&mut faces, 0.5) {
+                width = width.max(floor.min(length));
+            }
+        }
+        if let Some(q) = self.cap_quantile {
+            let mut spans: Vec<f64> = self.extents.iter().map(|e| e.span_m[axis]).collect();
+            if let Some(cap) = quantile(&mut spans, q) {
+                width = width.min(cap);
+            }
+        }
+        if width != hi - lo {
+            let mid = 0.5 * (lo + hi);
+            *across = (mid - 0.5 * width, mid + 0.5 * width);
+        }
+    }
+
+    /// The bounds of `params` over `extents` (`None`: neither is on).
+    pub fn of<'a>(extents: &'a [OwnExtents], params: &RefineParams) -> Option<WidthBounds<'a>> {
+        let floor = params.instance_side_band_m.is_some();
+        (floor || params.instance_width_quantile.is_some()).then_some(WidthBounds {
+            extents,
+            cap_quantile: params.instance_width_quantile,
+            floor,
+        })
     }
 }
 
@@ -805,14 +862,11 @@ fn refine_tracklet(
         }
     }
     let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
-    let own: Vec<[f64; 2]> = instances
+    let own: Vec<OwnExtents> = instances
         .iter()
-        .filter_map(|(_, inst)| inst.own_extents_m())
+        .filter_map(|(_, inst)| inst.own_extents(params.instance_side_band_m.unwrap_or(0.0)))
         .collect();
-    let cap = params.instance_width_quantile.map(|quantile| WidthCap {
-        extents_m: &own,
-        quantile,
-    });
+    let bounds = WidthBounds::of(&own, params);
     let fitted = match params.instance_face_quantile {
         Some(q) => {
             let in_ref: Vec<Vec<[f32; 3]>> = instances
@@ -830,9 +884,9 @@ fn refine_tracklet(
                         .collect()
                 })
                 .collect();
-            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q, cap)
+            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q, bounds)
         }
-        None => fit_aggregate(&agg, &FaceParams::of(params), 0, cap),
+        None => fit_aggregate(&agg, &FaceParams::of(params), 0, bounds),
     };
     let Some(fitted) = fitted else {
         return Ok(None);

@@ -17,8 +17,9 @@
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
-//! - the width cap ([`RefineParams::instance_width_quantile`]) takes the quantile over the track's
-//!   last `WIDTH_MEMORY` instances, not over the whole tracklet;
+//! - the bounds on the width from the instances' own widths
+//!   ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`]) are
+//!   taken over the track's last `WIDTH_MEMORY` instances, not over the whole tracklet;
 //! - the velocity is the tracker's Kalman velocity (causal), not a line through refined centres;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent
@@ -46,7 +47,8 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{
-    AggregateBox, FaceParams, Instance, WidthCap, bev_of, fit_aggregate, instance_box_pose,
+    AggregateBox, FaceParams, Instance, OwnExtents, WidthBounds, bev_of, fit_aggregate,
+    instance_box_pose,
 };
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
@@ -55,8 +57,8 @@ use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 const NS_PER_S: f64 = 1e9;
 /// Per-frame decay of [`OnlineTrack::heading`].
 const HEADING_DECAY: f64 = 0.7;
-/// Instances whose own extents a track keeps for its width cap ([`RefineParams::instance_width_quantile`]):
-/// the last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
+/// Instances whose own extents a track keeps for the bounds on its width ([`WidthBounds`]): the
+/// last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
 const WIDTH_MEMORY: usize = 100;
 
 #[derive(Debug, Clone)]
@@ -81,8 +83,8 @@ struct OnlineTrack {
     heading: [f64; 2],
     /// Centre of the track's first refined box, site frame.
     first_centre: Option<[f64; 2]>,
-    /// Own extents of the last `WIDTH_MEMORY` instances ([`Instance::own_extents_m`]).
-    extents_m: VecDeque<[f64; 2]>,
+    /// Own extents of the last `WIDTH_MEMORY` instances ([`Instance::own_extents`]).
+    extents: VecDeque<OwnExtents>,
 }
 
 impl OnlineTrack {
@@ -196,18 +198,15 @@ impl OnlineRefiner {
     }
 }
 
-/// The box of `points` (an aggregate in a track's frame), no wider than the own widths of the
-/// track's recent instances `extents_m` allow.
+/// The box of `points` (an aggregate in a track's frame), its width within the bounds the own
+/// extents of the track's recent instances put on it.
 fn fit_track(
     points: &[[f32; 3]],
-    extents_m: &mut VecDeque<[f64; 2]>,
+    extents: &mut VecDeque<OwnExtents>,
     p: &RefineParams,
 ) -> Option<AggregateBox> {
-    let cap = p.instance_width_quantile.map(|quantile| WidthCap {
-        extents_m: extents_m.make_contiguous(),
-        quantile,
-    });
-    fit_aggregate(points, &FaceParams::of(p), p.online_heading_points, cap)
+    let bounds = WidthBounds::of(extents.make_contiguous(), p);
+    fit_aggregate(points, &FaceParams::of(p), p.online_heading_points, bounds)
 }
 
 /// One track's step of a frame: its next state (`None`: no state yet) and its box, if any.
@@ -263,8 +262,11 @@ fn step_track(
     let mut track = match track {
         Some(track) => track,
         None => {
-            let mut extents_m: VecDeque<[f64; 2]> = inst.own_extents_m().into_iter().collect();
-            let Some(fitted) = fit_track(&inst.local, &mut extents_m, p) else {
+            let mut extents: VecDeque<OwnExtents> = inst
+                .own_extents(p.instance_side_band_m.unwrap_or(0.0))
+                .into_iter()
+                .collect();
+            let Some(fitted) = fit_track(&inst.local, &mut extents, p) else {
                 return (None, None);
             };
             OnlineTrack {
@@ -280,17 +282,17 @@ fn step_track(
                 moved: false,
                 heading: [0.0, 0.0],
                 first_centre: None,
-                extents_m,
+                extents,
             }
         }
     };
     if track.hits > 0
-        && let Some(e) = inst.own_extents_m()
+        && let Some(e) = inst.own_extents(p.instance_side_band_m.unwrap_or(0.0))
     {
-        if track.extents_m.len() == WIDTH_MEMORY {
-            track.extents_m.pop_front();
+        if track.extents.len() == WIDTH_MEMORY {
+            track.extents.pop_front();
         }
-        track.extents_m.push_back(e);
+        track.extents.push_back(e);
     }
     track.hits += 1;
     track.score_sum += inst.score;
@@ -331,7 +333,7 @@ fn step_track(
             }
             if refit {
                 track.target = BevTarget::new(bev_of(&track.aggregate));
-                if let Some(fitted) = fit_track(&track.aggregate, &mut track.extents_m, p) {
+                if let Some(fitted) = fit_track(&track.aggregate, &mut track.extents, p) {
                     track.fitted = fitted;
                 }
             }

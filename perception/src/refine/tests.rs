@@ -232,6 +232,12 @@ fn invalid_parameter_names_its_key() {
         };
         let e = OnlineRefiner::new(params).unwrap_err().to_string();
         assert!(e.contains("instance_width_quantile"), "{e}");
+        let params = RefineParams {
+            instance_side_band_m: Some(q - 1.5),
+            ..RefineParams::default()
+        };
+        let e = OnlineRefiner::new(params).unwrap_err().to_string();
+        assert!(e.contains("instance_side_band_m"), "{e}");
     }
 }
 
@@ -359,6 +365,27 @@ fn default_faces() -> offline::FaceParams {
     offline::FaceParams::of(&RefineParams::default())
 }
 
+/// Bounds from `extents` with the cap at `cap_quantile` and the floor on or off.
+fn bounds(
+    extents: &[offline::OwnExtents],
+    cap_quantile: Option<f64>,
+    floor: bool,
+) -> offline::WidthBounds<'_> {
+    offline::WidthBounds {
+        extents,
+        cap_quantile,
+        floor,
+    }
+}
+
+/// Extents with the same spans and faces, `[x, y]`.
+fn extents(xy: [f64; 2]) -> offline::OwnExtents {
+    offline::OwnExtents {
+        span_m: xy,
+        faces_m: xy,
+    }
+}
+
 #[test]
 fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
     // Nine views of the car, aligned with rotation errors up to 5 degrees (as the ICP leaves
@@ -369,27 +396,16 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
     for (k, v) in views.iter().enumerate() {
         agg.extend(turned(v, (k as f64 - 4.0).to_radians() * 1.25));
     }
-    let own: Vec<[f64; 2]> = views
+    let own: Vec<offline::OwnExtents> = views
         .iter()
-        .map(|v| {
-            let (x, y): (Vec<f64>, Vec<f64>) =
-                v.iter().map(|p| (f64::from(p[0]), f64::from(p[1]))).unzip();
-            let extent = |a: &[f64]| {
-                a.iter().copied().fold(f64::NEG_INFINITY, f64::max)
-                    - a.iter().copied().fold(f64::INFINITY, f64::min)
-            };
-            [extent(&x), extent(&y)]
-        })
+        .map(|v| offline::own_extents(v, 0.05).unwrap())
         .collect();
     let faces = default_faces();
     let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
-    let cap = offline::WidthCap {
-        extents_m: &own,
-        quantile: 0.9,
-    };
+    let cap = bounds(&own, Some(0.9), false);
     let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
     assert!(plain.size_lwh_m[1] > 1.9, "{:?}", plain.size_lwh_m);
-    // The views' own widths: 1.8 m and the noise of their extreme points (2 cm each side).
+    // The views' own spans: 1.8 m and the noise of their extreme points (2 cm each side).
     assert!(
         (capped.size_lwh_m[1] - 1.8).abs() < 0.05,
         "{:?}",
@@ -401,6 +417,9 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
     let (a, b) = (capped.from_box, plain.from_box);
     assert!((a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9);
     assert_eq!(a.yaw_rad, b.yaw_rad);
+    // The floor (the median view's faces, inside its span) does not widen it again.
+    let both = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+    assert_eq!(both.unwrap().size_lwh_m, capped.size_lwh_m);
     // The same through the offline fit with the instances' end faces.
     let in_ref: Vec<Vec<[f32; 3]>> = views
         .iter()
@@ -422,17 +441,65 @@ fn width_cap_never_widens_a_box() {
     let agg = car_with_cabin(&mut rng);
     let faces = default_faces();
     let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
-    let own = [[4.6, 1.95], [4.5, 1.9], [5.2, 2.6]];
-    let cap = offline::WidthCap {
-        extents_m: &own,
-        quantile: 0.5,
-    };
-    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
-    assert_eq!(capped, plain);
+    let own = [[4.6, 1.95], [4.5, 1.9], [5.2, 2.6]].map(extents);
+    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.5), false)));
+    assert_eq!(capped.unwrap(), plain);
 }
 
 #[test]
-fn width_cap_reads_the_instances_lengthwise_axis_when_the_box_is_turned() {
+fn width_floor_restores_a_far_side_that_few_points_sample() {
+    // A parked car seen from one side, thirty times: of its far side each view holds a few
+    // points only (as on a roof's edge). The aggregate's quantile face of that side moves in
+    // over the interior points beside it; the median view's faces do not.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 9);
+    let views: Vec<Vec<[f32; 3]>> = (0..30)
+        .map(|_| {
+            let mut k = 0;
+            car_with_cabin(&mut rng)
+                .into_iter()
+                .filter(|p| {
+                    k += 1;
+                    p[1] > -0.7 || k % 60 == 0
+                })
+                .collect()
+        })
+        .collect();
+    let agg: Vec<[f32; 3]> = views.concat();
+    let own: Vec<offline::OwnExtents> = views
+        .iter()
+        .map(|v| offline::own_extents(v, 0.05).unwrap())
+        .collect();
+    let faces = default_faces();
+    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, true))).unwrap();
+    assert!(plain.size_lwh_m[1] < 1.75, "{:?}", plain.size_lwh_m);
+    assert!(
+        (floored.size_lwh_m[1] - 1.8).abs() < 0.03,
+        "{:?} {:?}",
+        floored.size_lwh_m,
+        plain.size_lwh_m
+    );
+    assert_eq!(floored.size_lwh_m[0], plain.size_lwh_m[0]);
+    // A cap below the floor wins (an instance's faces lie within its span, so only a cap
+    // quantile below the median can cross the floor).
+    let crossed = [offline::OwnExtents {
+        span_m: [4.5, 1.85],
+        faces_m: [4.5, 1.9],
+    }; 3];
+    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&crossed, Some(0.5), true)));
+    assert!((capped.unwrap().size_lwh_m[1] - 1.85).abs() < 1e-9);
+    // The floor never makes a box wider than it is long.
+    let wide = [[4.5, 5.0]; 3].map(extents);
+    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&wide, None, true))).unwrap();
+    assert!(
+        (floored.size_lwh_m[1] - plain.size_lwh_m[0]).abs() < 1e-9,
+        "{:?}",
+        floored.size_lwh_m
+    );
+}
+
+#[test]
+fn width_bounds_read_the_instances_lengthwise_axis_when_the_box_is_turned() {
     // The reference's box was turned by pi/2 (its x across the car), and so are the instances
     // aligned to it: their extents across the car are along their own x.
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 7);
@@ -442,19 +509,13 @@ fn width_cap_reads_the_instances_lengthwise_axis_when_the_box_is_turned() {
     assert!(
         (wrap_half_pi(plain.from_box.yaw_rad).abs() - std::f64::consts::FRAC_PI_2).abs() < 0.05
     );
-    let own = [[1.7, 4.5]; 3];
-    let cap = offline::WidthCap {
-        extents_m: &own,
-        quantile: 0.9,
-    };
-    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
-    assert!(
-        (capped.size_lwh_m[1] - 1.7).abs() < 1e-9,
-        "{:?} {:?}",
-        capped.size_lwh_m,
-        plain.size_lwh_m
-    );
-    assert_eq!(capped.size_lwh_m[0], plain.size_lwh_m[0]);
+    for target in [1.7, 1.9] {
+        let own = [[target, 4.5]; 3].map(extents);
+        let fitted = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+        let size = fitted.unwrap().size_lwh_m;
+        assert!((size[1] - target).abs() < 1e-9, "{size:?} {plain:?}");
+        assert_eq!(size[0], plain.size_lwh_m[0]);
+    }
 }
 
 #[test]
@@ -463,13 +524,21 @@ fn own_extents_are_those_of_the_instance_in_its_box() {
     let params = RefineParams::default();
     let object = car(&mut rng, 10.0, -3.0, 0.6, 0.3);
     let inst = offline::Instance::new(&object, 0.6, [0.0, 0.0], &params);
-    let [l, w] = inst.own_extents_m().expect("extents");
-    assert!((l - 4.5).abs() < 0.03 && (w - 1.8).abs() < 0.03, "{l} {w}");
+    let e = inst.own_extents(0.05).expect("extents");
+    let [l, w] = e.span_m;
+    assert!((l - 4.5).abs() < 0.03 && (w - 1.8).abs() < 0.03, "{e:?}");
+    // The faces sit inside the extreme points, by about the noise (1 cm here).
+    for k in 0..2 {
+        assert!(
+            e.faces_m[k] < e.span_m[k] && e.faces_m[k] > e.span_m[k] - 0.03,
+            "{e:?}"
+        );
+    }
     let mut sparse = object.clone();
     sparse.points.truncate(5);
     sparse.num_points = 5;
     let inst = offline::Instance::new(&sparse, 0.6, [0.0, 0.0], &params);
-    assert_eq!(inst.own_extents_m(), None);
+    assert_eq!(inst.own_extents(0.05), None);
 }
 
 #[test]
