@@ -156,6 +156,14 @@ pub struct RefineParams {
     /// 0.07 / 0.1 m; in-process over `examples/refine_seeds.rs`' five seeds, mean offline ASE
     /// 0.027 -> 0.022, lower on every seed).
     pub instance_side_band_m: Option<f64>,
+    /// Online: the velocity is the slope of a robust (Theil-Sen) line through the track's last
+    /// this many refined centres, the frame's own included, >= 2; the tracker's Kalman velocity
+    /// until there are 3 (or all of them, when fewer), and with `None`. The stationary test stays
+    /// on the Kalman velocity, which is smoother. Default 5 (`rsu demo`'s bag, online AVE 0.324
+    /// with the Kalman velocity, 0.287 / 0.233 / 0.221 / 0.229 / 0.269 / 0.341 with 3 / 4 / 5 / 6
+    /// / 8 / 11: a longer line lags more; in-process over `examples/refine_seeds.rs`' five seeds,
+    /// mean online AVE 0.285 -> 0.200 and NDS 89.48 -> 90.33, better on every seed).
+    pub online_velocity_frames: Option<usize>,
     /// Offline velocity source. Default: the Theil-Sen line over 5 frames each side (10 s of the
     /// default crossing, `stationary_speed_mps` 0.5: a least-squares line over 3 frames gave AVE
     /// 0.159, Theil-Sen over 3 / 5 frames 0.129 / 0.098).
@@ -221,6 +229,7 @@ impl Default for RefineParams {
             instance_face_quantile: Some(0.5),
             instance_width_quantile: Some(0.9),
             instance_side_band_m: Some(0.05),
+            online_velocity_frames: Some(5),
             velocity: VelocitySource::Centred { half_window: 5 },
             trajectory_outlier_m: Some(0.3),
             heading_min_speed_mps: 1.5,
@@ -314,6 +323,9 @@ impl RefineParams {
         }
         if !(self.face_slice_m.is_finite() && self.face_slice_m >= 0.0) {
             return bad("face_slice_m", "must be finite and non-negative");
+        }
+        if self.online_velocity_frames.is_some_and(|n| n < 2) {
+            return bad("online_velocity_frames", "must be at least 2");
         }
         if let VelocitySource::Centred { half_window: 0 } = self.velocity {
             return bad("velocity.half_window", "must be at least 1");

@@ -641,7 +641,7 @@ fn sustained_runs(slots: &[Slot], min_speed_mps: f64, min_frames: usize) -> Vec<
 /// The Theil-Sen line of `values` over `t_s`: the median of the pairwise slopes, and the median
 /// of the values moved along that slope to `t0_s`. Robust to about 29 % outliers (a pose
 /// re-solved at the wrong end of a partly seen object); `None` without two distinct times.
-fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
+pub(super) fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
     let mut slopes = Vec::with_capacity(t_s.len() * t_s.len().saturating_sub(1) / 2);
     for i in 0..t_s.len() {
         for j in i + 1..t_s.len() {

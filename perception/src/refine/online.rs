@@ -20,7 +20,9 @@
 //! - the bounds on the width from the instances' own widths
 //!   ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`]) are
 //!   taken over the track's last `WIDTH_MEMORY` instances, not over the whole tracklet;
-//! - the velocity is the tracker's Kalman velocity (causal), not a line through refined centres;
+//! - the velocity is the slope of a robust line through the track's last few refined centres
+//!   ([`RefineParams::online_velocity_frames`]: causal, so it lags where the object speeds up or
+//!   slows down), not through the refined centres on both sides of the frame;
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent
 //!   boxes, so it does not flip between frames);
@@ -48,7 +50,7 @@ use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{
     AggregateBox, FaceParams, Instance, OwnExtents, WidthBounds, bev_of, fit_aggregate,
-    instance_box_pose,
+    instance_box_pose, theil_sen,
 };
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
@@ -60,6 +62,9 @@ const HEADING_DECAY: f64 = 0.7;
 /// Instances whose own extents a track keeps for the bounds on its width ([`WidthBounds`]): the
 /// last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
 const WIDTH_MEMORY: usize = 100;
+/// Refined centres a track needs before its velocity is their line's
+/// ([`RefineParams::online_velocity_frames`]; fewer when that is smaller).
+const MIN_VELOCITY_CENTRES: usize = 3;
 
 #[derive(Debug, Clone)]
 struct OnlineTrack {
@@ -85,6 +90,8 @@ struct OnlineTrack {
     first_centre: Option<[f64; 2]>,
     /// Own extents of the last `WIDTH_MEMORY` instances ([`Instance::own_extents`]).
     extents: VecDeque<OwnExtents>,
+    /// The last `online_velocity_frames` refined centres (site frame) and their times, seconds.
+    centres: VecDeque<(f64, [f64; 2])>,
 }
 
 impl OnlineTrack {
@@ -283,6 +290,7 @@ fn step_track(
                 heading: [0.0, 0.0],
                 first_centre: None,
                 extents,
+                centres: VecDeque::new(),
             }
         }
     };
@@ -351,6 +359,25 @@ fn step_track(
     pose.yaw_rad = wrap_pi(align_yaw(pose.yaw_rad, reference(followed)));
     let mut z = inst.ground_z_m + 0.5 * size[2];
     let mut v = velocity_mps;
+    // The velocity: a robust line through the last refined centres (the Kalman velocity until
+    // there are enough); the stationary test below stays on the smoother Kalman velocity.
+    if let Some(n) = p.online_velocity_frames {
+        if track.centres.len() >= n {
+            track.centres.pop_front();
+        }
+        let t0_s = stamp_ns as f64 / NS_PER_S;
+        track.centres.push_back((t0_s, [pose.x_m, pose.y_m]));
+        if track.centres.len() >= n.min(MIN_VELOCITY_CENTRES) {
+            let t_s: Vec<f64> = track.centres.iter().map(|c| c.0).collect();
+            let axis = |k: usize| {
+                let values: Vec<f64> = track.centres.iter().map(|c| c.1[k]).collect();
+                theil_sen(&t_s, &values, t0_s).map(|(slope, _)| slope)
+            };
+            if let (Some(vx), Some(vy)) = (axis(0), axis(1)) {
+                v = [vx, vy];
+            }
+        }
+    }
     if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
         let s = track.still.get_or_insert([0.0; 6]);
         s[0] += pose.x_m;

@@ -239,6 +239,12 @@ fn invalid_parameter_names_its_key() {
         let e = OnlineRefiner::new(params).unwrap_err().to_string();
         assert!(e.contains("instance_side_band_m"), "{e}");
     }
+    let params = RefineParams {
+        online_velocity_frames: Some(1),
+        ..RefineParams::default()
+    };
+    let e = OnlineRefiner::new(params).unwrap_err().to_string();
+    assert!(e.contains("online_velocity_frames"), "{e}");
 }
 
 #[test]
@@ -625,6 +631,38 @@ fn streaming_labeler_matches_batch_refinement_and_bounds_its_buffer() {
     // A car is tracked for 15 frames and coasts until max_age_s: the buffer holds a few tracks'
     // lifetimes, never the whole stream.
     assert!(max_buffered <= 30, "buffered {max_buffered} of 200 frames");
+}
+
+#[test]
+fn online_velocity_follows_the_refined_centres_not_a_lagging_kalman_filter() {
+    // A car at 4 m/s whose tracker still says 2.5 m/s (a Kalman filter catching up): once three
+    // centres are refined, the online velocity is their line's; without the option, the
+    // tracker's.
+    let frames = moving_car_frames(12, [4.0, 0.0], 0.0);
+    let run = |params: RefineParams| -> Vec<[f64; 2]> {
+        let mut online = OnlineRefiner::new(params).unwrap();
+        frames
+            .iter()
+            .map(|f| {
+                let mut out = output_of(3, &f.objects[0], Some(0));
+                out.velocity_mps = [2.5, 0.4, 0.0];
+                out.heading_resolved = true;
+                online.update(f.stamp_ns, &[out], &f.objects)[0].velocity_mps
+            })
+            .collect()
+    };
+    let refined = run(RefineParams::default());
+    for v in &refined[..2] {
+        assert_eq!(*v, [2.5, 0.4]);
+    }
+    for v in &refined[2..] {
+        assert!((v[0] - 4.0).abs() < 0.3 && v[1].abs() < 0.2, "{refined:?}");
+    }
+    let kalman = run(RefineParams {
+        online_velocity_frames: None,
+        ..RefineParams::default()
+    });
+    assert!(kalman.iter().all(|v| *v == [2.5, 0.4]), "{kalman:?}");
 }
 
 /// The tracker's output for `object` as track `id` (`detection: None` while coasting).
