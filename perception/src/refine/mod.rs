@@ -158,8 +158,10 @@ pub struct RefineParams {
     pub instance_side_band_m: Option<f64>,
     /// Online: the velocity is the slope of a robust (Theil-Sen) line through the track's last
     /// this many refined centres, the frame's own included, >= 2; the tracker's Kalman velocity
-    /// until there are 3 (or all of them, when fewer), and with `None`. The stationary test stays
-    /// on the Kalman velocity, which is smoother. Default 5 (`rsu demo`'s bag, online AVE 0.324
+    /// until there are 3 (or all of them, when fewer), and with `None`. The stationary test, the
+    /// motion state and the traffic field stay on the Kalman velocity, which is smoother at a
+    /// crawl (with the line's, the busy crossing's online AOE went 0.188 -> 0.564: standing cars
+    /// became moving ones, and the traffic field filled later). Default 5 (`rsu demo`'s bag, online AVE 0.324
     /// with the Kalman velocity, 0.287 / 0.233 / 0.221 / 0.229 / 0.269 / 0.341 with 3 / 4 / 5 / 6
     /// / 8 / 11: a longer line lags more; in-process over `examples/refine_seeds.rs`' five seeds,
     /// mean online AVE 0.285 -> 0.200 and NDS 89.48 -> 90.33, better on every seed).

@@ -218,19 +218,21 @@ pub(super) struct AggregateBox {
 /// comes from the L-shape search, on every k-th point when there are more than `heading_points`
 /// (0: all); the faces along and across it come from [`aggregate_faces`] (with `extent_quantile`
 /// 0 and all points searched: the L-shape's own min-max box), so a few stray points of a
-/// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With `width`
-/// bounds the width lies within those of the instances' own widths ([`WidthBounds::apply`];
-/// not with an `extent_quantile` of 0).
+/// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With the
+/// instances' `bounds` the height is at most the median instance's top
+/// ([`InstanceBounds::cap_height`]) and the width lies within the bounds of their own widths
+/// ([`InstanceBounds::apply`]; not with an `extent_quantile` of 0).
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     faces: &FaceParams,
     heading_points: usize,
-    width: Option<WidthBounds<'_>>,
+    bounds: Option<InstanceBounds<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..points.len() as u32).collect();
     let search = stride_subsample(&idx, heading_points);
     let b = fit_l_shape(points, &search, Some(0.0), &LShapeParams::default()).ok()?;
     let height = faces.top(points)?;
+    let height = bounds.map_or(height, |b| b.cap_height(height));
     if faces.extent_quantile <= 0.0 && search.len() == points.len() {
         return Some(AggregateBox {
             from_box: Pose2::new(b.centre[0], b.centre[1], b.yaw),
@@ -239,7 +241,7 @@ pub(super) fn fit_aggregate(
         });
     }
     let mut f = aggregate_faces(points, b.yaw, faces)?;
-    if let Some(bounds) = width {
+    if let Some(bounds) = bounds {
         bounds.apply(f.along, &mut f.across, b.yaw);
     }
     Some(aggregate_box(b.yaw, f.along, f, height))
@@ -409,14 +411,14 @@ fn box_from_faces(
 /// error widens its own extent across, which the median of instances would keep. Instances with
 /// fewer than `MIN_FACE_POINTS` points are skipped.
 ///
-/// With `width` bounds the width lies within those of the instances' own widths
-/// ([`WidthBounds::apply`]).
+/// With the instances' `bounds` the width lies within those of their own widths
+/// ([`InstanceBounds::apply`]).
 pub(super) fn fit_to_instances(
     agg: &[[f32; 3]],
     instances: &[Vec<[f32; 3]>],
     faces: &FaceParams,
     face_quantile: f64,
-    width: Option<WidthBounds<'_>>,
+    bounds: Option<InstanceBounds<'_>>,
 ) -> Option<AggregateBox> {
     let idx: Vec<u32> = (0..agg.len() as u32).collect();
     let b = fit_l_shape(agg, &idx, Some(0.0), &LShapeParams::default()).ok()?;
@@ -444,7 +446,7 @@ pub(super) fn fit_to_instances(
     );
     let mut f = aggregate_faces(agg, b.yaw, faces)?;
     let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
-    if let Some(bounds) = width {
+    if let Some(bounds) = bounds {
         bounds.apply(along, &mut f.across, b.yaw);
     }
     Some(aggregate_box(b.yaw, along, f, height))
@@ -479,9 +481,14 @@ pub(super) fn own_extents(points: &[[f32; 3]], side_band_m: f64) -> Option<OwnEx
         (hi - lo).is_finite().then_some((hi - lo, faces))
     };
     let (x, y) = (axis(0)?, axis(1)?);
+    let top_m = points
+        .iter()
+        .map(|p| f64::from(p[2]))
+        .fold(f64::NEG_INFINITY, f64::max);
     Some(OwnExtents {
         span_m: [x.0, y.0],
         faces_m: [x.1, y.1],
+        top_m,
     })
 }
 
@@ -494,12 +501,15 @@ pub(super) struct OwnExtents {
     /// Between the faces, each the mean of the points within a band of the extreme, along x and
     /// y, metres (the extremes sit outside the faces by the range noise).
     pub faces_m: [f64; 2],
+    /// The highest point above the ground, metres.
+    pub top_m: f64,
 }
 
-/// The bounds the instances' own widths put on a box's ([`RefineParams::instance_width_quantile`],
-/// [`RefineParams::instance_side_band_m`]).
+/// The bounds the instances' own extents put on a box's: its width
+/// ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`]) and its
+/// height.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct WidthBounds<'a> {
+pub(super) struct InstanceBounds<'a> {
     /// The instances' own extents.
     pub extents: &'a [OwnExtents],
     /// The box is no wider than this quantile of the instances' spans across it.
@@ -508,7 +518,7 @@ pub(super) struct WidthBounds<'a> {
     pub floor: bool,
 }
 
-impl WidthBounds<'_> {
+impl InstanceBounds<'_> {
     /// Moves the side faces `across` (across `yaw`, in the aggregate's frame) by the same amount
     /// each until the width lies between the median instance's faces and the cap quantile of the
     /// instances' spans (the cap wins where the two cross), both measured across the box: along
@@ -541,14 +551,20 @@ impl WidthBounds<'_> {
         }
     }
 
-    /// The bounds of `params` over `extents` (`None`: neither is on).
-    pub fn of<'a>(extents: &'a [OwnExtents], params: &RefineParams) -> Option<WidthBounds<'a>> {
-        let floor = params.instance_side_band_m.is_some();
-        (floor || params.instance_width_quantile.is_some()).then_some(WidthBounds {
+    /// The bounds of `params` over `extents`.
+    pub fn of<'a>(extents: &'a [OwnExtents], params: &RefineParams) -> InstanceBounds<'a> {
+        InstanceBounds {
             extents,
             cap_quantile: params.instance_width_quantile,
-            floor,
-        })
+            floor: params.instance_side_band_m.is_some(),
+        }
+    }
+
+    /// `height_m`, at most the median instance's top: a few instances merged with something
+    /// above (a tree crown over a parked car) must not raise the box.
+    fn cap_height(&self, height_m: f64) -> f64 {
+        let mut tops: Vec<f64> = self.extents.iter().map(|e| e.top_m).collect();
+        quantile(&mut tops, 0.5).map_or(height_m, |top| height_m.min(top.max(0.1)))
     }
 }
 
@@ -866,7 +882,7 @@ fn refine_tracklet(
         .iter()
         .filter_map(|(_, inst)| inst.own_extents(params.instance_side_band_m.unwrap_or(0.0)))
         .collect();
-    let bounds = WidthBounds::of(&own, params);
+    let bounds = Some(InstanceBounds::of(&own, params));
     let fitted = match params.instance_face_quantile {
         Some(q) => {
             let in_ref: Vec<Vec<[f32; 3]>> = instances

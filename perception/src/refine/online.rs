@@ -49,7 +49,7 @@ use crate::track::{TrackOutput, align_yaw, wrap_pi};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{
-    AggregateBox, FaceParams, Instance, OwnExtents, WidthBounds, bev_of, fit_aggregate,
+    AggregateBox, FaceParams, Instance, InstanceBounds, OwnExtents, bev_of, fit_aggregate,
     instance_box_pose, theil_sen,
 };
 use super::traffic::TrafficField;
@@ -59,7 +59,7 @@ use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 const NS_PER_S: f64 = 1e9;
 /// Per-frame decay of [`OnlineTrack::heading`].
 const HEADING_DECAY: f64 = 0.7;
-/// Instances whose own extents a track keeps for the bounds on its width ([`WidthBounds`]): the
+/// Instances whose own extents a track keeps for the bounds on its width ([`InstanceBounds`]): the
 /// last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
 const WIDTH_MEMORY: usize = 100;
 /// Refined centres a track needs before its velocity is their line's
@@ -104,6 +104,17 @@ impl OnlineTrack {
             _ => 0.0,
         }
     }
+}
+
+/// One track's outcome of a frame ([`OnlineRefiner::update`]).
+struct Stepped {
+    id: u32,
+    /// Whether the tracker has resolved the track's heading.
+    resolved: bool,
+    track: Option<OnlineTrack>,
+    boxes: Vec<RefinedBox>,
+    /// The tracker's speed of the track, m/s.
+    speed_mps: f64,
 }
 
 /// The causal refiner; feed it the tracker's outputs and the frame's objects every frame.
@@ -165,7 +176,7 @@ impl OnlineRefiner {
             .map(|group| (group, group.first().and_then(|o| previous.remove(&o.id))))
             .collect();
         drop(previous);
-        let done: Vec<(u32, bool, Option<OnlineTrack>, Vec<RefinedBox>)> = work
+        let done: Vec<Stepped> = work
             .into_par_iter()
             .map(|(group, mut track)| {
                 let mut boxes = Vec::with_capacity(group.len());
@@ -175,16 +186,33 @@ impl OnlineRefiner {
                     boxes.extend(refined);
                 }
                 let resolved = group.last().is_some_and(|o| o.heading_resolved);
-                (group.first().map_or(0, |o| o.id), resolved, track, boxes)
+                // The traffic takes the Kalman speed (as the motion state does, see `step_track`).
+                let speed_mps = group
+                    .last()
+                    .map_or(0.0, |o| o.velocity_mps[0].hypot(o.velocity_mps[1]));
+                Stepped {
+                    id: group.first().map_or(0, |o| o.id),
+                    resolved,
+                    track,
+                    boxes,
+                    speed_mps,
+                }
             })
             .collect();
         let mut out = Vec::with_capacity(outputs.len());
-        for (id, resolved, mut track, mut boxes) in done {
+        for Stepped {
+            id,
+            resolved,
+            mut track,
+            mut boxes,
+            speed_mps,
+        } in done
+        {
             // Resolved tracks add their traffic; the others take their direction from it.
             if p.traffic_context {
                 for b in &mut boxes {
                     if resolved {
-                        self.traffic.add_box(b, p.heading_min_speed_mps);
+                        self.traffic.add_box(b, speed_mps, p.heading_min_speed_mps);
                     } else if let Some(t) = track.as_mut()
                         && self.traffic.orient_box(b, t.travelled_along(b.yaw_rad))
                     {
@@ -212,7 +240,7 @@ fn fit_track(
     extents: &mut VecDeque<OwnExtents>,
     p: &RefineParams,
 ) -> Option<AggregateBox> {
-    let bounds = WidthBounds::of(extents.make_contiguous(), p);
+    let bounds = Some(InstanceBounds::of(extents.make_contiguous(), p));
     fit_aggregate(points, &FaceParams::of(p), p.online_heading_points, bounds)
 }
 
@@ -378,7 +406,11 @@ fn step_track(
             }
         }
     }
-    if velocity_mps[0].hypot(velocity_mps[1]) < p.stationary_speed_mps {
+    // The motion state (and the traffic, see `update`) stays on the Kalman speed: the line through
+    // a few refined centres is noisier at a crawl, which on the busy crossing turned standing
+    // cars into moving ones and starved the traffic field (online AOE 0.188 -> 0.564).
+    let mut kalman_speed_mps = velocity_mps[0].hypot(velocity_mps[1]);
+    if kalman_speed_mps < p.stationary_speed_mps {
         let s = track.still.get_or_insert([0.0; 6]);
         s[0] += pose.x_m;
         s[1] += pose.y_m;
@@ -391,6 +423,7 @@ fn step_track(
         pose = Pose2::new(s[0] / n, s[1] / n, wrap_pi(yaw));
         z = s[4] / n;
         v = [0.0, 0.0];
+        kalman_speed_mps = 0.0;
     } else {
         track.still = None;
     }
@@ -418,7 +451,7 @@ fn step_track(
         score,
         num_points: inst.num_points,
         interpolated: false,
-        motion: MotionState::classify(v[0].hypot(v[1]), track.moved, p.stationary_speed_mps),
+        motion: MotionState::classify(kalman_speed_mps, track.moved, p.stationary_speed_mps),
     };
     (Some(track), Some(refined))
 }

@@ -376,19 +376,20 @@ fn bounds(
     extents: &[offline::OwnExtents],
     cap_quantile: Option<f64>,
     floor: bool,
-) -> offline::WidthBounds<'_> {
-    offline::WidthBounds {
+) -> offline::InstanceBounds<'_> {
+    offline::InstanceBounds {
         extents,
         cap_quantile,
         floor,
     }
 }
 
-/// Extents with the same spans and faces, `[x, y]`.
+/// Extents with the same spans and faces, `[x, y]`, 1.5 m high.
 fn extents(xy: [f64; 2]) -> offline::OwnExtents {
     offline::OwnExtents {
         span_m: xy,
         faces_m: xy,
+        top_m: 1.5,
     }
 }
 
@@ -491,6 +492,7 @@ fn width_floor_restores_a_far_side_that_few_points_sample() {
     let crossed = [offline::OwnExtents {
         span_m: [4.5, 1.85],
         faces_m: [4.5, 1.9],
+        top_m: 1.5,
     }; 3];
     let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&crossed, Some(0.5), true)));
     assert!((capped.unwrap().size_lwh_m[1] - 1.85).abs() < 1e-9);
@@ -501,6 +503,38 @@ fn width_floor_restores_a_far_side_that_few_points_sample() {
         (floored.size_lwh_m[1] - plain.size_lwh_m[0]).abs() < 1e-9,
         "{:?}",
         floored.size_lwh_m
+    );
+}
+
+#[test]
+fn crown_over_some_instances_does_not_raise_the_box() {
+    // A parked car under a tree: four views of ten hold a patch of the crown 3.5-4.2 m up.
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 10);
+    let views: Vec<Vec<[f32; 3]>> = (0..10)
+        .map(|k| {
+            let mut v = car_with_cabin(&mut rng);
+            if k % 3 == 0 {
+                for i in 0..400 {
+                    let (x, y) = (rng.gen_range(-2.0..2.0), rng.gen_range(-1.0..1.0));
+                    v.push([x, y, 3.5 + 0.7 * (i as f32 / 400.0)]);
+                }
+            }
+            v
+        })
+        .collect();
+    let agg = views.concat();
+    let own: Vec<offline::OwnExtents> = views
+        .iter()
+        .map(|v| offline::own_extents(v, 0.05).unwrap())
+        .collect();
+    let faces = default_faces();
+    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let bounded = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, false))).unwrap();
+    assert!(plain.size_lwh_m[2] > 3.5, "{:?}", plain.size_lwh_m);
+    assert!(
+        (bounded.size_lwh_m[2] - 1.5).abs() < 0.03,
+        "{:?}",
+        bounded.size_lwh_m
     );
 }
 
@@ -663,6 +697,25 @@ fn online_velocity_follows_the_refined_centres_not_a_lagging_kalman_filter() {
         ..RefineParams::default()
     });
     assert!(kalman.iter().all(|v| *v == [2.5, 0.4]), "{kalman:?}");
+}
+
+#[test]
+fn online_motion_state_stays_on_the_kalman_speed() {
+    // A standing car the tracker believes creeps at 0.5 m/s: its velocity is the refined
+    // centres' (about zero), its motion state the tracker's (moving), which the traffic field
+    // and the attributes need steady.
+    let frames = moving_car_frames(8, [0.0, 0.0], 0.0);
+    let mut online = OnlineRefiner::new(RefineParams::default()).unwrap();
+    let mut last = None;
+    for f in &frames {
+        let mut out = output_of(5, &f.objects[0], Some(0));
+        out.velocity_mps = [0.5, 0.0, 0.0];
+        out.heading_resolved = true;
+        last = online.update(f.stamp_ns, &[out], &f.objects).pop();
+    }
+    let b = last.unwrap();
+    assert!(b.velocity_mps[0].hypot(b.velocity_mps[1]) < 0.1, "{b:?}");
+    assert_eq!(b.motion, MotionState::Moving);
 }
 
 /// The tracker's output for `object` as track `id` (`detection: None` while coasting).

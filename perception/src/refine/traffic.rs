@@ -69,16 +69,15 @@ impl TrafficField {
             return;
         }
         for b in &track.boxes {
-            self.add_box(b, min_speed_mps);
+            self.add_box(b, b.velocity_mps[0].hypot(b.velocity_mps[1]), min_speed_mps);
         }
     }
 
     /// Adds one box of a track whose heading is resolved from motion, when it moves at
-    /// `min_speed_mps` or faster.
-    pub fn add_box(&mut self, b: &RefinedBox, min_speed_mps: f64) {
-        if b.motion != MotionState::Moving
-            || b.velocity_mps[0].hypot(b.velocity_mps[1]) < min_speed_mps
-        {
+    /// `speed_mps` (its own velocity's, or the tracker's online) and that is `min_speed_mps` or
+    /// faster.
+    pub fn add_box(&mut self, b: &RefinedBox, speed_mps: f64, min_speed_mps: f64) {
+        if b.motion != MotionState::Moving || speed_mps < min_speed_mps {
             return;
         }
         let key = (
