@@ -19,7 +19,8 @@
 //!   instance, velocities are centred over time, gaps are interpolated, short tracklets dropped.
 //! - [`OnlineRefiner`] (live node): causal; a growing, capped aggregate per track (the first
 //!   confirmed instance's frame is the reference), the dimension refitted as it grows, the
-//!   Kalman velocity; each frame costs a bounded amount per track.
+//!   velocity from a line through the last few refined centres (the motion state from the
+//!   tracker's Kalman velocity); each frame costs a bounded amount per track.
 //!
 //! [`run_sequence`] chains discovery, tracking and both refinements over a sequence of frames.
 //! Nothing here reads a clock: the pipeline's stage timings come from a caller-supplied clock.

@@ -133,9 +133,10 @@ impl Instance {
         }
     }
 
-    /// The extents of the instance's points along and across its own box ([`own_extents`]).
-    pub fn own_extents(&self, side_band_m: f64) -> Option<OwnExtents> {
-        own_extents(&self.local, side_band_m)
+    /// The extents of the instance's points along and across its own box ([`own_extents`]), the
+    /// faces from the points within `params.instance_side_band_m` of each extreme.
+    pub fn own_extents(&self, params: &RefineParams) -> Option<OwnExtents> {
+        own_extents(&self.local, params.instance_side_band_m.unwrap_or(0.0))
     }
 
     /// BEV of the local points.
@@ -221,7 +222,8 @@ pub(super) struct AggregateBox {
 /// misaligned instance do not inflate the box; the top from [`FaceParams::top`]. With the
 /// instances' `bounds` the height is at most the median instance's top
 /// ([`InstanceBounds::cap_height`]) and the width lies within the bounds of their own widths
-/// ([`InstanceBounds::apply`]; not with an `extent_quantile` of 0).
+/// ([`InstanceBounds::apply`]; not with an `extent_quantile` of 0 and every point searched,
+/// which keep the L-shape's own box).
 pub(super) fn fit_aggregate(
     points: &[[f32; 3]],
     faces: &FaceParams,
@@ -506,8 +508,10 @@ pub(super) struct OwnExtents {
 }
 
 /// The bounds the instances' own extents put on a box's: its width
-/// ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`]) and its
-/// height.
+/// ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`];
+/// [`InstanceBounds::apply`]) and, in [`fit_aggregate`], its height
+/// ([`InstanceBounds::cap_height`]; [`fit_to_instances`] caps the height at the median aligned
+/// instance's top itself).
 #[derive(Debug, Clone, Copy)]
 pub(super) struct InstanceBounds<'a> {
     /// The instances' own extents.
@@ -657,7 +661,7 @@ fn sustained_runs(slots: &[Slot], min_speed_mps: f64, min_frames: usize) -> Vec<
 /// The Theil-Sen line of `values` over `t_s`: the median of the pairwise slopes, and the median
 /// of the values moved along that slope to `t0_s`. Robust to about 29 % outliers (a pose
 /// re-solved at the wrong end of a partly seen object); `None` without two distinct times.
-pub(super) fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
+fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
     let mut slopes = Vec::with_capacity(t_s.len() * t_s.len().saturating_sub(1) / 2);
     for i in 0..t_s.len() {
         for j in i + 1..t_s.len() {
@@ -674,6 +678,21 @@ pub(super) fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, 
         .map(|(t, v)| v - slope * (t - t0_s))
         .collect();
     Some((slope, median(&mut at_t0)?))
+}
+
+/// [`theil_sen`] of planar positions `xy` over `t_s`, per axis: the velocity and the position at
+/// `t0_s`.
+pub(super) fn theil_sen_xy(
+    t_s: &[f64],
+    xy: &[[f64; 2]],
+    t0_s: f64,
+) -> Option<([f64; 2], [f64; 2])> {
+    let axis = |k: usize| {
+        let values: Vec<f64> = xy.iter().map(|p| p[k]).collect();
+        theil_sen(t_s, &values, t0_s)
+    };
+    let ((vx, x), (vy, y)) = (axis(0)?, axis(1)?);
+    Some(([vx, vy], [x, y]))
 }
 
 /// The median (the mean of the middle two for an even count); `None` when empty.
@@ -878,9 +897,13 @@ fn refine_tracklet(
         }
     }
     let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
+    // The instances the aggregate holds (not those too long, merged with something, or whose
+    // alignment failed).
     let own: Vec<OwnExtents> = instances
         .iter()
-        .filter_map(|(_, inst)| inst.own_extents(params.instance_side_band_m.unwrap_or(0.0)))
+        .zip(&aligned)
+        .filter(|(_, a)| **a)
+        .filter_map(|((_, inst), _)| inst.own_extents(params))
         .collect();
     let bounds = Some(InstanceBounds::of(&own, params));
     let fitted = match params.instance_face_quantile {
@@ -953,14 +976,12 @@ fn refine_tracklet(
                     .filter(|m| m.0.abs_diff(k) <= half_window)
                     .collect();
                 let ts: Vec<f64> = near.iter().map(|m| m.2).collect();
-                let xs: Vec<f64> = near.iter().map(|m| m.1.x_m).collect();
-                let ys: Vec<f64> = near.iter().map(|m| m.1.y_m).collect();
-                let t0 = slot.stamp_ns as f64 / NS_PER_S;
-                let (vx, cx) = theil_sen(&ts, &xs, t0)?;
-                let (vy, cy) = theil_sen(&ts, &ys, t0)?;
+                let xy: Vec<[f64; 2]> = near.iter().map(|m| [m.1.x_m, m.1.y_m]).collect();
+                let (velocity_mps, centre_m) =
+                    theil_sen_xy(&ts, &xy, slot.stamp_ns as f64 / NS_PER_S)?;
                 Some(LocalLine {
-                    velocity_mps: [vx, vy],
-                    centre_m: [cx, cy],
+                    velocity_mps,
+                    centre_m,
                     support: near.len(),
                 })
             })

@@ -17,12 +17,15 @@
 //! How it differs from [`super::refine_offline`]:
 //! - the reference is the first instance, not the largest, and early boxes use the dimension of
 //!   a partial aggregate (it grows as the object turns and passes the sensors);
-//! - the bounds on the width from the instances' own widths
-//!   ([`RefineParams::instance_width_quantile`], [`RefineParams::instance_side_band_m`]) are
-//!   taken over the track's last `WIDTH_MEMORY` instances, not over the whole tracklet;
+//! - the bounds the instances' own extents put on the box (its width,
+//!   [`RefineParams::instance_width_quantile`] and [`RefineParams::instance_side_band_m`], and its
+//!   height, at most the median instance's top) are taken over the track's last `WIDTH_MEMORY`
+//!   aligned instances, not over the whole tracklet;
 //! - the velocity is the slope of a robust line through the track's last few refined centres
 //!   ([`RefineParams::online_velocity_frames`]: causal, so it lags where the object speeds up or
-//!   slows down), not through the refined centres on both sides of the frame;
+//!   slows down), not through the refined centres on both sides of the frame; a coasting frame
+//!   keeps the tracker's velocity (the line's last one instead: `rsu demo`'s bag online NDS
+//!   88.97 -> 88.84, the mean over `examples/refine_seeds.rs`' seeds 90.54 -> 90.56);
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent
 //!   boxes, so it does not flip between frames);
@@ -50,7 +53,7 @@ use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
 use super::offline::{
     AggregateBox, FaceParams, Instance, InstanceBounds, OwnExtents, bev_of, fit_aggregate,
-    instance_box_pose, theil_sen,
+    instance_box_pose, theil_sen_xy,
 };
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
@@ -297,10 +300,7 @@ fn step_track(
     let mut track = match track {
         Some(track) => track,
         None => {
-            let mut extents: VecDeque<OwnExtents> = inst
-                .own_extents(p.instance_side_band_m.unwrap_or(0.0))
-                .into_iter()
-                .collect();
+            let mut extents: VecDeque<OwnExtents> = inst.own_extents(p).into_iter().collect();
             let Some(fitted) = fit_track(&inst.local, &mut extents, p) else {
                 return (None, None);
             };
@@ -322,14 +322,6 @@ fn step_track(
             }
         }
     };
-    if track.hits > 0
-        && let Some(e) = inst.own_extents(p.instance_side_band_m.unwrap_or(0.0))
-    {
-        if track.extents.len() == WIDTH_MEMORY {
-            track.extents.pop_front();
-        }
-        track.extents.push_back(e);
-    }
     track.hits += 1;
     track.score_sum += inst.score;
     if velocity_mps[0].hypot(velocity_mps[1]) >= p.stationary_speed_mps {
@@ -351,6 +343,13 @@ fn step_track(
         if r.converged {
             track.aligned += 1;
             agg_from_object = r.target_from_source;
+            // The instances the aggregate holds bound its box (as offline).
+            if let Some(e) = inst.own_extents(p) {
+                if track.extents.len() == WIDTH_MEMORY {
+                    track.extents.pop_front();
+                }
+                track.extents.push_back(e);
+            }
             let map = agg_from_object.mapper();
             track.aggregate.extend(inst.local.iter().map(|q| {
                 let a = map([f64::from(q[0]), f64::from(q[1])]);
@@ -397,12 +396,9 @@ fn step_track(
         track.centres.push_back((t0_s, [pose.x_m, pose.y_m]));
         if track.centres.len() >= n.min(MIN_VELOCITY_CENTRES) {
             let t_s: Vec<f64> = track.centres.iter().map(|c| c.0).collect();
-            let axis = |k: usize| {
-                let values: Vec<f64> = track.centres.iter().map(|c| c.1[k]).collect();
-                theil_sen(&t_s, &values, t0_s).map(|(slope, _)| slope)
-            };
-            if let (Some(vx), Some(vy)) = (axis(0), axis(1)) {
-                v = [vx, vy];
+            let xy: Vec<[f64; 2]> = track.centres.iter().map(|c| c.1).collect();
+            if let Some((velocity, _)) = theil_sen_xy(&t_s, &xy, t0_s) {
+                v = velocity;
             }
         }
     }

@@ -442,8 +442,10 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
 }
 
 #[test]
-fn width_cap_never_widens_a_box() {
-    // Instances wider than the aggregate (range noise, clutter merged into some) leave it.
+fn instances_wider_than_the_aggregate_widen_it_only_to_their_median_faces() {
+    // Instances wider than the aggregate (range noise on their extreme points, clutter merged
+    // into some): the cap alone leaves the box; the floor takes it to the median instance's
+    // faces, here 1.95 m, not to the widest instance's.
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 6);
     let agg = car_with_cabin(&mut rng);
     let faces = default_faces();
@@ -451,6 +453,10 @@ fn width_cap_never_widens_a_box() {
     let own = [[4.6, 1.95], [4.5, 1.9], [5.2, 2.6]].map(extents);
     let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.5), false)));
     assert_eq!(capped.unwrap(), plain);
+    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+    let size = floored.unwrap().size_lwh_m;
+    assert!((size[1] - 1.95).abs() < 1e-9, "{size:?} {plain:?}");
+    assert_eq!(size[0], plain.size_lwh_m[0]);
 }
 
 #[test]
@@ -564,7 +570,7 @@ fn own_extents_are_those_of_the_instance_in_its_box() {
     let params = RefineParams::default();
     let object = car(&mut rng, 10.0, -3.0, 0.6, 0.3);
     let inst = offline::Instance::new(&object, 0.6, [0.0, 0.0], &params);
-    let e = inst.own_extents(0.05).expect("extents");
+    let e = inst.own_extents(&params).expect("extents");
     let [l, w] = e.span_m;
     assert!((l - 4.5).abs() < 0.03 && (w - 1.8).abs() < 0.03, "{e:?}");
     // The faces sit inside the extreme points, by about the noise (1 cm here).
@@ -578,7 +584,7 @@ fn own_extents_are_those_of_the_instance_in_its_box() {
     sparse.points.truncate(5);
     sparse.num_points = 5;
     let inst = offline::Instance::new(&sparse, 0.6, [0.0, 0.0], &params);
-    assert_eq!(inst.own_extents(0.05), None);
+    assert_eq!(inst.own_extents(&params), None);
 }
 
 #[test]
