@@ -64,7 +64,7 @@ const NS_PER_S: f64 = 1e9;
 const HEADING_DECAY: f64 = 0.7;
 /// Instances whose own extents a track keeps for the bounds on its width ([`InstanceBounds`]): the
 /// last 10 s at 10 Hz, which bounds the memory and the cost of a refit.
-const WIDTH_MEMORY: usize = 100;
+pub(super) const WIDTH_MEMORY: usize = 100;
 /// Refined centres a track needs before its velocity is their line's
 /// ([`RefineParams::online_velocity_frames`]; fewer when that is smaller).
 const MIN_VELOCITY_CENTRES: usize = 3;
@@ -150,6 +150,16 @@ impl OnlineRefiner {
         self.tracks
             .values()
             .map(|t| t.aggregate.len())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The most instances' own extents a track holds for its box's bounds (at most
+    /// `WIDTH_MEMORY`), for checking the memory.
+    pub fn max_extents_len(&self) -> usize {
+        self.tracks
+            .values()
+            .map(|t| t.extents.len())
             .max()
             .unwrap_or(0)
     }

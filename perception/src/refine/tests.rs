@@ -636,6 +636,52 @@ fn online_refiner_grows_a_bounded_aggregate_and_keeps_one_box_per_track() {
     assert_eq!(online.num_tracks(), 0);
 }
 
+#[test]
+fn online_bounds_keep_the_last_instances_and_skip_merged_ones() {
+    // A car crawling past for 130 frames: its track keeps the own extents of its last
+    // `WIDTH_MEMORY` aligned instances, no more.
+    let frames = moving_car_frames(130, [0.5, 0.0], 0.0);
+    let mut online = OnlineRefiner::new(RefineParams::default()).unwrap();
+    for (k, f) in frames.iter().enumerate() {
+        let mut out = output_of(4, &f.objects[0], Some(0));
+        out.velocity_mps = [0.5, 0.0, 0.0];
+        out.heading_resolved = true;
+        online.update(f.stamp_ns, &[out], &f.objects);
+        assert_eq!(online.max_extents_len(), (k + 1).min(online::WIDTH_MEMORY));
+    }
+
+    // A frame whose instance is the car merged with one right behind it (9.5 m long) is neither
+    // aligned nor kept for the bounds, and the box keeps the car's dimension.
+    let frames = moving_car_frames(12, [4.0, 0.0], 0.0);
+    let mut online = OnlineRefiner::new(RefineParams::default()).unwrap();
+    let mut last = None;
+    for f in &frames[..11] {
+        let mut out = output_of(4, &f.objects[0], Some(0));
+        out.velocity_mps = [4.0, 0.0, 0.0];
+        out.heading_resolved = true;
+        last = online.update(f.stamp_ns, &[out], &f.objects).pop();
+    }
+    let before = last.unwrap();
+    assert_eq!(online.max_extents_len(), 11);
+    let f = &frames[11];
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 9);
+    let c = f.objects[0].fitted.centre;
+    let mut merged = car(&mut rng, c[0] - 2.5, c[1], 0.0, 0.0);
+    merged.points.extend_from_slice(&f.objects[0].points);
+    merged.num_points = merged.points.len() as u32;
+    merged.fitted.centre = [c[0] - 2.5, c[1], 0.75];
+    merged.fitted.length_m = 9.5;
+    let mut out = output_of(4, &merged, Some(0));
+    out.velocity_mps = [4.0, 0.0, 0.0];
+    out.heading_resolved = true;
+    let after = online.update(f.stamp_ns, &[out], &[merged]).pop().unwrap();
+    assert_eq!(online.max_extents_len(), 11);
+    assert_eq!(
+        [after.length_m, after.width_m, after.height_m],
+        [before.length_m, before.width_m, before.height_m]
+    );
+}
+
 /// A stream of cars, each driving past for 15 frames; a new one enters every 10 frames, so at
 /// most two are in view at once.
 fn passing_cars(frames: usize) -> Vec<FrameObjects> {
