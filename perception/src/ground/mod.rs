@@ -281,69 +281,79 @@ impl GroundModel {
 
     /// Smoothness check, hole filling and plane fallback on raw heights.
     fn build_surface(&self, raw: &[f32]) -> Vec<f32> {
-        let side = self.side as i64;
-        let r = i64::from(self.params.smooth_radius_cells);
+        let side = self.side;
+        let r = self.params.smooth_radius_cells as usize;
         let cell = self.params.cell_m;
+        // The neighbourhood of a cell: the cells within `r` of it on the grid, row by row.
+        let rows = |c: usize| c.saturating_sub(r)..(c + r + 1).min(side);
         let mut valid: Vec<f32> = raw.to_vec();
         // Reject cells far above their neighbourhood's median (objects that never moved).
-        let mut neigh = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        let allowed = self.params.smooth_step_m + self.params.max_slope * 0.5 * (r as f32) * cell;
+        // A cell within `allowed` of its neighbourhood's lowest height is within it of any higher
+        // reference (rounding is monotonic): most cells skip the selection below.
+        let lowest = window_reduce(
+            &raw.iter()
+                .map(|&z| if z.is_nan() { f32::INFINITY } else { z })
+                .collect::<Vec<_>>(),
+            side,
+            r,
+            f32::min,
+        );
+        let mut neigh = Vec::with_capacity((2 * r + 1) * (2 * r + 1));
         for cy in 0..side {
             for cx in 0..side {
-                let z = raw[(cy * side + cx) as usize];
-                if z.is_nan() {
+                let z = raw[cy * side + cx];
+                if z.is_nan() || z - lowest[cy * side + cx] <= allowed {
                     continue;
                 }
                 neigh.clear();
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (x, y) = (cx + dx, cy + dy);
-                        if x < 0 || y < 0 || x >= side || y >= side {
-                            continue;
-                        }
-                        let v = raw[(y * side + x) as usize];
-                        if !v.is_nan() {
-                            neigh.push(v);
-                        }
-                    }
+                for y in rows(cy) {
+                    neigh.extend(
+                        raw[y * side + rows(cx).start..y * side + rows(cx).end]
+                            .iter()
+                            .filter(|v| !v.is_nan()),
+                    );
                 }
                 // The low half of the neighbourhood: robust to objects covering up to half of it.
                 let q = (neigh.len() - 1) / 4;
                 let (_, &mut ref_z, _) = neigh.select_nth_unstable_by(q, f32::total_cmp);
-                let allowed =
-                    self.params.smooth_step_m + self.params.max_slope * 0.5 * (r as f32) * cell;
                 if z - ref_z > allowed {
-                    valid[(cy * side + cx) as usize] = f32::NAN;
+                    valid[cy * side + cx] = f32::NAN;
                 }
             }
         }
         // Plane fallback for cells no valid neighbour reaches.
-        let plane = fit_plane(&valid, self.side, cell, self.params.half_extent_m);
+        let plane = fit_plane(&valid, side, cell, self.params.half_extent_m);
+        let reached = window_reduce(
+            &valid
+                .iter()
+                .map(|z| u32::from(!z.is_nan()))
+                .collect::<Vec<_>>(),
+            side,
+            r,
+            |a, b| a + b,
+        );
         // Fill holes by the mean of valid cells within the radius, else the plane.
         let mut out = valid.clone();
         for cy in 0..side {
             for cx in 0..side {
-                let i = (cy * side + cx) as usize;
+                let i = cy * side + cx;
                 if !valid[i].is_nan() {
                     continue;
                 }
-                let (mut sum, mut n) = (0.0_f32, 0_u32);
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (x, y) = (cx + dx, cy + dy);
-                        if x < 0 || y < 0 || x >= side || y >= side {
-                            continue;
-                        }
-                        let v = valid[(y * side + x) as usize];
-                        if !v.is_nan() {
-                            sum += v;
-                            n += 1;
+                out[i] = if reached[i] > 0 {
+                    let (mut sum, mut n) = (0.0_f32, 0_u32);
+                    for y in rows(cy) {
+                        for &v in &valid[y * side + rows(cx).start..y * side + rows(cx).end] {
+                            if !v.is_nan() {
+                                sum += v;
+                                n += 1;
+                            }
                         }
                     }
-                }
-                out[i] = if n > 0 {
                     sum / n as f32
                 } else {
-                    let (x, y) = self.cell_centre(cx as usize, cy as usize);
+                    let (x, y) = self.cell_centre(cx, cy);
                     plane.map_or(0.0, |[a, b, c]| a * x + b * y + c)
                 };
             }
@@ -430,6 +440,33 @@ mod nan_as_null {
         let opt = Vec::<Option<f32>>::deserialize(d)?;
         Ok(opt.into_iter().map(|z| z.unwrap_or(f32::NAN)).collect())
     }
+}
+
+/// `f` folded over the cells within `r` of each cell of a `side` x `side` grid (clipped at the
+/// edges): along the rows, then along the columns. `f` must be associative and commutative (a
+/// minimum, a count), so the result is that of a direct fold over each neighbourhood.
+fn window_reduce<T: Copy>(grid: &[T], side: usize, r: usize, f: impl Fn(T, T) -> T) -> Vec<T> {
+    let span = |c: usize| c.saturating_sub(r)..(c + r + 1).min(side);
+    let fold = |mut cells: std::iter::StepBy<std::slice::Iter<'_, T>>| {
+        let first = *cells.next().expect("a neighbourhood holds its own cell");
+        cells.fold(first, |acc, &v| f(acc, v))
+    };
+    let mut along_rows = Vec::with_capacity(grid.len());
+    for row in grid.chunks_exact(side) {
+        along_rows.extend((0..side).map(|x| fold(row[span(x)].iter().step_by(1))));
+    }
+    let mut out = Vec::with_capacity(grid.len());
+    for y in 0..side {
+        let ys = span(y);
+        out.extend((0..side).map(|x| {
+            fold(
+                along_rows[ys.start * side + x..(ys.end - 1) * side + x + 1]
+                    .iter()
+                    .step_by(side),
+            )
+        }));
+    }
+    out
 }
 
 /// Least-squares plane z = a x + b y + c through the valid cell heights, `None` with fewer than 3.
@@ -598,5 +635,96 @@ mod tests {
             m.classify(&[[500.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0]]),
             vec![false, false]
         );
+    }
+
+    /// The surface the direct way: every cell's whole neighbourhood gathered and selected, every
+    /// hole's averaged (the order of the sums as in `build_surface`).
+    fn reference_surface(m: &GroundModel, raw: &[f32]) -> Vec<f32> {
+        let side = m.side as i64;
+        let r = i64::from(m.params.smooth_radius_cells);
+        let neighbours = |grid: &[f32], cx: i64, cy: i64| -> Vec<f32> {
+            let mut out = Vec::new();
+            for y in cy - r..=cy + r {
+                for x in cx - r..=cx + r {
+                    if (0..side).contains(&x) && (0..side).contains(&y) {
+                        let v = grid[(y * side + x) as usize];
+                        if !v.is_nan() {
+                            out.push(v);
+                        }
+                    }
+                }
+            }
+            out
+        };
+        let allowed =
+            m.params.smooth_step_m + m.params.max_slope * 0.5 * (r as f32) * m.params.cell_m;
+        let mut valid = raw.to_vec();
+        for cy in 0..side {
+            for cx in 0..side {
+                let z = raw[(cy * side + cx) as usize];
+                if z.is_nan() {
+                    continue;
+                }
+                let mut n = neighbours(raw, cx, cy);
+                n.sort_by(f32::total_cmp);
+                if z - n[(n.len() - 1) / 4] > allowed {
+                    valid[(cy * side + cx) as usize] = f32::NAN;
+                }
+            }
+        }
+        let plane = fit_plane(&valid, m.side, m.params.cell_m, m.params.half_extent_m);
+        let mut out = valid.clone();
+        for cy in 0..side {
+            for cx in 0..side {
+                let i = (cy * side + cx) as usize;
+                if valid[i].is_nan() {
+                    let n = neighbours(&valid, cx, cy);
+                    out[i] = if n.is_empty() {
+                        let (x, y) = m.cell_centre(cx as usize, cy as usize);
+                        plane.map_or(0.0, |[a, b, c]| a * x + b * y + c)
+                    } else {
+                        n.iter().sum::<f32>() / n.len() as f32
+                    };
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn surface_matches_the_direct_neighbourhood_computation() {
+        // Heights on a slope with holes, kerbs and parked objects: the windowed shortcuts (lowest
+        // neighbour, reached holes) must give the direct computation's surface bit for bit.
+        let m = GroundModel::new(GroundParams {
+            half_extent_m: 20.0,
+            ..GroundParams::default()
+        })
+        .unwrap();
+        let mut rng = SEED;
+        let raw: Vec<f32> = (0..m.side * m.side)
+            .map(|i| {
+                let (x, y) = ((i % m.side) as f32, (i / m.side) as f32);
+                let u = lcg(&mut rng);
+                if u < 0.3 || (x > 28.0 && y > 28.0) {
+                    f32::NAN
+                } else if u < 0.36 {
+                    0.05 * x + 1.0 + lcg(&mut rng) * 2.0
+                } else if u < 0.4 {
+                    0.05 * x + 0.15
+                } else {
+                    0.05 * x + (lcg(&mut rng) - 0.5) * 0.05
+                }
+            })
+            .collect();
+        let bits = |v: &[f32]| v.iter().map(|z| z.to_bits()).collect::<Vec<_>>();
+        let surface = m.build_surface(&raw);
+        assert_eq!(bits(&surface), bits(&reference_surface(&m, &raw)));
+        // Some cells were rejected and some holes filled from the plane, or the test says little.
+        let rejected = raw
+            .iter()
+            .zip(&surface)
+            .filter(|(r, s)| !r.is_nan() && *r != *s);
+        assert!(rejected.count() > 20);
+        assert!(raw.iter().filter(|z| z.is_nan()).count() > 200);
     }
 }
