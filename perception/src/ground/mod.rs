@@ -342,16 +342,15 @@ impl GroundModel {
                     continue;
                 }
                 out[i] = if reached[i] > 0 {
-                    let (mut sum, mut n) = (0.0_f32, 0_u32);
+                    // Row by row; a rejected or unseen cell adds -0.0, the exact identity of an
+                    // f32 sum, so the loop has no branch.
+                    let mut sum = 0.0_f32;
                     for y in rows(cy) {
                         for &v in &valid[y * side + rows(cx).start..y * side + rows(cx).end] {
-                            if !v.is_nan() {
-                                sum += v;
-                                n += 1;
-                            }
+                            sum += if v.is_nan() { -0.0 } else { v };
                         }
                     }
-                    sum / n as f32
+                    sum / reached[i] as f32
                 } else {
                     let (x, y) = self.cell_centre(cx, cy);
                     plane.map_or(0.0, |[a, b, c]| a * x + b * y + c)
