@@ -9,13 +9,14 @@
 //!
 //! `ground_model_crossing/update_and_rebuild`: the ground model's update with the surface rebuilt
 //! on every frame (`surface_every_frames` 1; by default a live node rebuilds it every 10th frame,
-//! so this is the extra latency of those frames), on the same stream's points within 50 m.
+//! so this is the extra latency of those frames), on the same stream's ROI (50 m), as
+//! `Discoverer::learn_ground` runs it.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rsu_perception::discovery::{Discoverer, DiscoveryParams, SyncFrame};
-use rsu_perception::ground::{GroundModel, GroundParams};
+use rsu_perception::ground::GroundParams;
 use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator, site_sync_frame};
 
 /// Frames simulated for the loop, and for the ground warm-up before it.
@@ -57,32 +58,28 @@ fn bench_discovery(c: &mut Criterion) {
     }
     group.finish();
 
-    let roi = |f: &SyncFrame| -> Vec<[f32; 3]> {
-        f.clouds
-            .iter()
-            .flat_map(|c| c.xyz_site.iter().copied())
-            .filter(|p| p.iter().all(|v| v.is_finite()) && p[0].hypot(p[1]) <= 50.0)
-            .collect()
-    };
-    let (warmup, stream): (Vec<_>, Vec<_>) = (
-        warmup.iter().map(roi).collect(),
-        stream.iter().map(roi).collect(),
-    );
-    let mut ground = GroundModel::new(GroundParams {
-        surface_every_frames: 1,
-        ..GroundParams::default()
-    })
+    let mut d = Discoverer::new(
+        DiscoveryParams {
+            roi_range_m: 50.0,
+            ground: GroundParams {
+                surface_every_frames: 1,
+                ..GroundParams::default()
+            },
+            ..DiscoveryParams::default()
+        },
+        2,
+    )
     .expect("valid params");
-    for f in &warmup {
-        ground.update(f);
+    for f in warmup {
+        d.learn_ground(f);
     }
     let mut group = c.benchmark_group("ground_model_crossing");
     let mut k = 0_usize;
     group.bench_function("update_and_rebuild", |b| {
         b.iter(|| {
-            ground.update(&stream[k % stream.len()]);
+            d.learn_ground(&stream[k % stream.len()]);
             k += 1;
-            black_box(ground.is_learned())
+            black_box(d.ground().is_learned())
         })
     });
     group.finish();

@@ -170,12 +170,7 @@ fn cost(xy: &[[f64; 2]], c: f64, s: f64, criterion: Criterion, ab: &mut Vec<[f64
             let mut beta = 0.0;
             for &[a, b] in ab.iter() {
                 let d = min(min(e.max1 - a, a - e.min1), min(e.max2 - b, b - e.min2));
-                beta += 1.0
-                    / if d > CLOSENESS_D0_M {
-                        d
-                    } else {
-                        CLOSENESS_D0_M
-                    };
+                beta += 1.0 / max(d, CLOSENESS_D0_M);
             }
             -beta
         }

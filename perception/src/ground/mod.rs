@@ -285,7 +285,7 @@ impl GroundModel {
         let r = self.params.smooth_radius_cells as usize;
         let cell = self.params.cell_m;
         // The neighbourhood of a cell: the cells within `r` of it on the grid, row by row.
-        let rows = |c: usize| c.saturating_sub(r)..(c + r + 1).min(side);
+        let rows = |c: usize| window(c, r, side);
         let mut valid: Vec<f32> = raw.to_vec();
         // Reject cells far above their neighbourhood's median (objects that never moved).
         let allowed = self.params.smooth_step_m + self.params.max_slope * 0.5 * (r as f32) * cell;
@@ -441,31 +441,30 @@ mod nan_as_null {
     }
 }
 
-/// `f` folded over the cells within `r` of each cell of a `side` x `side` grid (clipped at the
-/// edges): along the rows, then along the columns. `f` must be associative and commutative (a
+/// The cells within `r` of cell `c` along one axis of a grid of `side` cells (clipped at the edges).
+fn window(c: usize, r: usize, side: usize) -> std::ops::Range<usize> {
+    c.saturating_sub(r)..(c + r + 1).min(side)
+}
+
+/// `f` folded over the cells within `r` of each cell of a `side` x `side` grid ([`window`] along
+/// each axis): along the rows, then along the columns. `f` must be associative and commutative (a
 /// minimum, a count), so the result is that of a direct fold over each neighbourhood.
 fn window_reduce<T: Copy>(grid: &[T], side: usize, r: usize, f: impl Fn(T, T) -> T) -> Vec<T> {
-    let span = |c: usize| c.saturating_sub(r)..(c + r + 1).min(side);
-    let fold = |mut cells: std::iter::StepBy<std::slice::Iter<'_, T>>| {
-        let first = *cells.next().expect("a neighbourhood holds its own cell");
-        cells.fold(first, |acc, &v| f(acc, v))
+    let fold = |cells: &mut dyn Iterator<Item = T>| {
+        let first = cells.next().expect("a neighbourhood holds its own cell");
+        cells.fold(first, &f)
     };
-    let mut along_rows = Vec::with_capacity(grid.len());
-    for row in grid.chunks_exact(side) {
-        along_rows.extend((0..side).map(|x| fold(row[span(x)].iter().step_by(1))));
-    }
-    let mut out = Vec::with_capacity(grid.len());
-    for y in 0..side {
-        let ys = span(y);
-        out.extend((0..side).map(|x| {
-            fold(
-                along_rows[ys.start * side + x..(ys.end - 1) * side + x + 1]
-                    .iter()
-                    .step_by(side),
-            )
-        }));
-    }
-    out
+    let along_rows: Vec<T> = grid
+        .chunks_exact(side)
+        .flat_map(|row| (0..side).map(move |x| (row, x)))
+        .map(|(row, x)| fold(&mut row[window(x, r, side)].iter().copied()))
+        .collect();
+    (0..side * side)
+        .map(|i| {
+            let (y, x) = (i / side, i % side);
+            fold(&mut window(y, r, side).map(|y| along_rows[y * side + x]))
+        })
+        .collect()
 }
 
 /// Least-squares plane z = a x + b y + c through the valid cell heights, `None` with fewer than 3.
