@@ -6,6 +6,7 @@ project(rsu_msgs)
 
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
+find_package(geometry_msgs REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
 find_package(vision_msgs REQUIRED)
@@ -13,7 +14,10 @@ find_package(vision_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/DiscoveredObject.msg"
   "msg/DiscoveredObjectArray.msg"
-  DEPENDENCIES std_msgs sensor_msgs vision_msgs
+  "msg/PointSource.msg"
+  "msg/TrackedObject.msg"
+  "msg/TrackedObjectArray.msg"
+  DEPENDENCIES geometry_msgs std_msgs sensor_msgs vision_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -17,7 +17,9 @@ use rsu_msgs::geometry_msgs::{
     Point, Pose, PoseWithCovariance, Quaternion, Transform, TransformStamped, Vector3,
 };
 use rsu_msgs::rosgraph_msgs::Clock;
-use rsu_msgs::rsu::{DiscoveredObject, DiscoveredObjectArray};
+use rsu_msgs::rsu::{
+    DiscoveredObject, DiscoveredObjectArray, PointSource, TrackedObject, TrackedObjectArray,
+};
 use rsu_msgs::sensor_msgs::{CompressedImage, PointCloud2, PointField};
 use rsu_msgs::std_msgs::{ColorRGBA, Header};
 use rsu_msgs::tf2_msgs::TFMessage;
@@ -159,11 +161,10 @@ fn xyz_fields() -> Vec<PointField> {
     ]
 }
 
-fn xyz_data(points: &[[f32; 3]]) -> Vec<u8> {
-    points
-        .iter()
-        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
-        .collect()
+fn xyzt_fields() -> Vec<PointField> {
+    let mut f = xyz_fields();
+    f.push(field("t", 12, PointField::FLOAT32));
+    f
 }
 
 #[test]
@@ -411,12 +412,34 @@ fn discoveredobjectarray_from_the_repo_msg_files_matches_rosbags() {
         num_frames: 3,
         points: cloud(
             header.clone(),
-            xyz_fields(),
-            12,
-            xyz_data(&[[12.0, -3.0, 0.5], [13.25, -2.5, 1.625]]),
+            xyzt_fields(),
+            16,
+            [
+                [12.0_f32, -3.0, 0.5, -0.125],
+                [13.25, -2.5, 1.625, 0.031_25],
+            ]
+            .iter()
+            .flatten()
+            .flat_map(|v| v.to_le_bytes())
+            .collect(),
             2,
             true,
         ),
+        yaw: 0.505_360_510_284_157_3,
+        fit_cost: -0.75,
+        num_sensors: 2,
+        sources: vec![
+            PointSource {
+                frame_age: 0,
+                sensor: 1,
+                num_points: 1,
+            },
+            PointSource {
+                frame_age: 2,
+                sensor: 0,
+                num_points: 1,
+            },
+        ],
     };
     let obj1 = DiscoveredObject {
         id: 1,
@@ -429,6 +452,10 @@ fn discoveredobjectarray_from_the_repo_msg_files_matches_rosbags() {
         num_points: 0,
         num_frames: 1,
         points: cloud(header.clone(), xyz_fields(), 12, Vec::new(), 0, true),
+        yaw: 0.0,
+        fit_cost: 0.0,
+        num_sensors: 0,
+        sources: Vec::new(),
     };
     let msg = DiscoveredObjectArray {
         header,
@@ -444,6 +471,39 @@ fn discoveredobjectarray_without_objects_matches_rosbags() {
         objects: Vec::new(),
     };
     assert_matches_golden("discoveredobjectarray_empty", &msg);
+}
+
+#[test]
+fn trackedobjectarray_from_the_repo_msg_files_matches_rosbags() {
+    let obj0 = TrackedObject {
+        track_id: 7,
+        bbox: BoundingBox3D {
+            center: pose([12.5, -3.25, 0.875], [0.0, 0.0, 0.25, W_FOR_Z_QUARTER]),
+            size: vector3(4.625, 1.875, 1.5),
+        },
+        yaw: 0.505_360_510_284_157_3,
+        velocity: vector3(8.5, 4.625, 0.0),
+        score: 0.9375,
+        attribute: "vehicle.moving".to_owned(),
+        num_points: 212,
+    };
+    let obj1 = TrackedObject {
+        track_id: 12,
+        bbox: BoundingBox3D {
+            center: pose([-20.0, 7.5, 1.25], [0.0, 0.0, 0.0, 1.0]),
+            size: vector3(4.0, 1.75, 1.5),
+        },
+        yaw: 0.0,
+        velocity: Vector3::default(),
+        score: 0.5,
+        attribute: String::new(),
+        num_points: 0,
+    };
+    let msg = TrackedObjectArray {
+        header: header(1_646_667_310, 153_239_541, "s110_base"),
+        objects: vec![obj0, obj1],
+    };
+    assert_matches_golden("trackedobjectarray", &msg);
 }
 
 #[test]

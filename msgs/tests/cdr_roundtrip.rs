@@ -8,7 +8,7 @@ use byteorder::LittleEndian;
 use proptest::prelude::*;
 use rsu_msgs::builtin_interfaces::{Duration, Time};
 use rsu_msgs::geometry_msgs::{Point, Pose, PoseWithCovariance, Quaternion, Vector3};
-use rsu_msgs::rsu::{DiscoveredObject, DiscoveredObjectArray};
+use rsu_msgs::rsu::{DiscoveredObject, DiscoveredObjectArray, PointSource};
 use rsu_msgs::sensor_msgs::{PointCloud2, PointField};
 use rsu_msgs::std_msgs::{ColorRGBA, Header};
 use rsu_msgs::vision_msgs::{
@@ -192,15 +192,24 @@ proptest! {
     fn discoveredobjectarray_round_trips(
         header in header(),
         objects in prop::collection::vec(
-            (any::<u32>(), bbox(), any::<f32>().prop_filter("not NaN", |s| !s.is_nan()),
+            ((any::<u32>(), bbox(), any::<f64>().prop_filter("not NaN", |s| !s.is_nan()),
              prop::collection::vec(text(), 0..3), any::<u32>(), any::<u32>(), cloud()),
+             (any::<f64>().prop_filter("not NaN", |y| !y.is_nan()),
+              any::<f64>().prop_filter("not NaN", |c| !c.is_nan()), any::<u32>(),
+              prop::collection::vec((any::<u8>(), any::<u8>(), any::<u32>()), 0..4))),
             0..3,
         ),
     ) {
         let objects = objects
             .into_iter()
-            .map(|(id, bbox, score, source_sensors, num_points, num_frames, points)| DiscoveredObject {
-                id, bbox, score, source_sensors, num_points, num_frames, points,
+            .map(|((id, bbox, score, source_sensors, num_points, num_frames, points),
+                   (yaw, fit_cost, num_sensors, sources))| DiscoveredObject {
+                id, bbox, score, source_sensors, num_points, num_frames, points, yaw, fit_cost,
+                num_sensors,
+                sources: sources
+                    .into_iter()
+                    .map(|(frame_age, sensor, num_points)| PointSource { frame_age, sensor, num_points })
+                    .collect(),
             })
             .collect();
         round_trips(&DiscoveredObjectArray { header, objects })?;

@@ -18,7 +18,10 @@ use rsu_msgs::geometry_msgs::{
 };
 use rsu_msgs::introspect::struct_fields;
 use rsu_msgs::rosgraph_msgs::Clock;
-use rsu_msgs::rsu::{DiscoveredObject, DiscoveredObjectArray, MsgDefinition};
+use rsu_msgs::rsu::{
+    DiscoveredObject, DiscoveredObjectArray, MsgDefinition, PointSource, TrackedObject,
+    TrackedObjectArray,
+};
 use rsu_msgs::schema::{MsgSchema, ros2msg_definition};
 use rsu_msgs::sensor_msgs::{CompressedImage, PointCloud2, PointField};
 use rsu_msgs::std_msgs::{ColorRGBA, Header};
@@ -135,6 +138,9 @@ fn every_msg_file_agrees_with_its_rust_struct() {
         let result = match stem.as_str() {
             "DiscoveredObject" => check_own::<DiscoveredObject>(stem, text),
             "DiscoveredObjectArray" => check_own::<DiscoveredObjectArray>(stem, text),
+            "PointSource" => check_own::<PointSource>(stem, text),
+            "TrackedObject" => check_own::<TrackedObject>(stem, text),
+            "TrackedObjectArray" => check_own::<TrackedObjectArray>(stem, text),
             other => Err(format!(
                 "msg/{other}.msg has no Rust struct in rsu_msgs::rsu"
             )),
@@ -219,7 +225,8 @@ fn agreement_check_rejects_a_field_added_only_to_the_struct() {
 
 #[test]
 fn agreement_check_rejects_a_changed_field_type() {
-    let changed = OBJECT_TEXT.replace("float32 score", "float64 score");
+    let changed = OBJECT_TEXT.replace("float64 score", "float32 score");
+    assert_ne!(changed, OBJECT_TEXT);
     assert!(object_check(&changed).is_err());
 }
 
@@ -279,6 +286,9 @@ fn rust_shapes() -> BTreeMap<&'static str, Vec<&'static str>> {
         shape_of::<MarkerArray>(),
         shape_of::<DiscoveredObject>(),
         shape_of::<DiscoveredObjectArray>(),
+        shape_of::<PointSource>(),
+        shape_of::<TrackedObject>(),
+        shape_of::<TrackedObjectArray>(),
     ]
     .into_iter()
     .collect()
@@ -331,12 +341,15 @@ fn rosbags_spelling(ty: &str) -> String {
 #[test]
 fn own_message_field_types_match_what_rosbags_parsed_from_the_msg_files() {
     let defs = fielddefs();
-    let own: [(&str, &[(&str, &str)]); 2] = [
+    let own: [(&str, &[(&str, &str)]); 5] = [
         (DiscoveredObject::ROS_NAME, DiscoveredObject::FIELDS),
         (
             DiscoveredObjectArray::ROS_NAME,
             DiscoveredObjectArray::FIELDS,
         ),
+        (PointSource::ROS_NAME, PointSource::FIELDS),
+        (TrackedObject::ROS_NAME, TrackedObject::FIELDS),
+        (TrackedObjectArray::ROS_NAME, TrackedObjectArray::FIELDS),
     ];
     for (name, declared) in own {
         let theirs: Vec<(String, String)> = defs["fields"]["jazzy"][name]
@@ -495,6 +508,9 @@ fn every_ros2msg_definition_equals_what_rosbags_generates() {
         definition_of::<MarkerArray>(),
         definition_of::<DiscoveredObject>(),
         definition_of::<DiscoveredObjectArray>(),
+        definition_of::<PointSource>(),
+        definition_of::<TrackedObject>(),
+        definition_of::<TrackedObjectArray>(),
     ];
     assert_eq!(
         ours.len(),

@@ -28,6 +28,9 @@ pub struct SyncStats {
     pub missing: Vec<u64>,
     /// Messages dropped because they arrived after a later group had been emitted.
     pub late: u64,
+    /// Messages dropped because their topic already had a queued message with the same stamp
+    /// (a message recorded twice).
+    pub duplicates: u64,
 }
 
 /// The grouping state; topics are fixed at construction, indexed in sorted-name order.
@@ -39,6 +42,8 @@ pub struct ApproxSync<T> {
     lateness_ns: i64,
     watermark_ns: i64,
     last_group_t0: Option<i64>,
+    /// Per topic: the stamp of its message in the last group it was part of.
+    last_taken_ns: Vec<Option<i64>>,
     stats: SyncStats,
 }
 
@@ -56,6 +61,7 @@ impl<T> ApproxSync<T> {
             lateness_ns: lateness_ns.max(0),
             watermark_ns: i64::MIN,
             last_group_t0: None,
+            last_taken_ns: vec![None; n],
             stats: SyncStats {
                 missing: vec![0; n],
                 ..SyncStats::default()
@@ -92,9 +98,17 @@ impl<T> ApproxSync<T> {
             self.stats.late += 1;
             return Vec::new();
         }
+        if self.last_taken_ns[index] == Some(stamp_ns) {
+            self.stats.duplicates += 1;
+            return Vec::new();
+        }
         let q = &mut self.queues[index];
         // Keep each queue sorted by stamp (bags are in log-time order, stamps nearly so).
         let pos = q.partition_point(|(s, _)| *s <= stamp_ns);
+        if pos > 0 && q[pos - 1].0 == stamp_ns {
+            self.stats.duplicates += 1;
+            return Vec::new();
+        }
         q.insert(pos, (stamp_ns, payload));
         self.watermark_ns = self.watermark_ns.max(stamp_ns);
         self.drain(false)
@@ -123,6 +137,7 @@ impl<T> ApproxSync<T> {
             for (i, q) in self.queues.iter_mut().enumerate() {
                 if q.front().is_some_and(|m| m.0 - t0 <= self.max_gap_ns) {
                     if let Some((s, p)) = q.pop_front() {
+                        self.last_taken_ns[i] = Some(s);
                         members.push((i, s, p));
                     }
                 } else {
@@ -189,6 +204,40 @@ mod tests {
         assert_eq!(s.stats().missing, vec![6, 0]);
         // Without topic a, the frame takes topic b's stamp.
         assert_eq!(groups[9].stamp_ns, 900 * MS + 2 * MS);
+    }
+
+    #[test]
+    fn drops_a_message_recorded_twice_and_counts_it() {
+        let mut s = ApproxSync::new(topics(), 30 * MS, 100 * MS);
+        let mut groups = Vec::new();
+        for k in 0..5_i64 {
+            groups.extend(s.push(0, k * 100 * MS, k));
+            if k == 2 {
+                groups.extend(s.push(0, k * 100 * MS, 99));
+            }
+            groups.extend(s.push(1, k * 100 * MS + 3 * MS, k));
+        }
+        groups.extend(s.finish());
+        let stamps: Vec<i64> = groups.iter().map(|g| g.stamp_ns).collect();
+        assert_eq!(stamps, vec![0, 100 * MS, 200 * MS, 300 * MS, 400 * MS]);
+        assert_eq!(groups[2].members[0].2, 2, "the first copy is kept");
+        assert_eq!(s.stats().duplicates, 1);
+        assert_eq!(s.stats().missing, vec![0, 0]);
+    }
+
+    #[test]
+    fn drops_a_copy_that_arrives_after_its_original_was_grouped() {
+        let mut s = ApproxSync::new(topics(), 30 * MS, 50 * MS);
+        let mut groups = s.push(1, 97 * MS, 'a');
+        groups.extend(s.push(0, 100 * MS, 'b'));
+        groups.extend(s.push(1, 300 * MS, 'c'));
+        assert_eq!(groups.len(), 1, "the first frame is decided");
+        // The copy of topic 0's message is newer than the group's t0 but was already grouped.
+        groups.extend(s.push(0, 100 * MS, 'd'));
+        groups.extend(s.finish());
+        let stamps: Vec<i64> = groups.iter().map(|g| g.stamp_ns).collect();
+        assert_eq!(stamps, vec![100 * MS, 300 * MS]);
+        assert_eq!(s.stats().duplicates, 1);
     }
 
     #[test]

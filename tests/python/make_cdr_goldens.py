@@ -79,6 +79,9 @@ RUST_TYPES = [
     'visualization_msgs/msg/MarkerArray',
     'rsu_msgs/msg/DiscoveredObject',
     'rsu_msgs/msg/DiscoveredObjectArray',
+    'rsu_msgs/msg/PointSource',
+    'rsu_msgs/msg/TrackedObject',
+    'rsu_msgs/msg/TrackedObjectArray',
 ]
 
 
@@ -323,8 +326,10 @@ class Msgs:
         g = self.t
         f32 = 7
         xyz = [self.field('x', 0, f32), self.field('y', 4, f32), self.field('z', 8, f32)]
-        pts = [(12.0, -3.0, 0.5), (13.25, -2.5, 1.625)]
-        data = b''.join(struct.pack('<fff', *p) for p in pts)
+        xyzt = xyz + [self.field('t', 12, f32)]
+        pts = [(12.0, -3.0, 0.5, -0.125), (13.25, -2.5, 1.625, 0.03125)]
+        data = b''.join(struct.pack('<ffff', *p) for p in pts)
+        src = g['rsu_msgs/msg/PointSource']
         header = self.header(1646667310, 53239541, 's110_base')
         obj0 = g['rsu_msgs/msg/DiscoveredObject'](
             id=0,
@@ -336,7 +341,14 @@ class Msgs:
             source_sensors=['s110_lidar_ouster_north', 's110_lidar_ouster_south'],
             num_points=2,
             num_frames=3,
-            points=self.cloud(header, xyz, 12, data, 2, True),
+            points=self.cloud(header, xyzt, 16, data, 2, True),
+            yaw=0.5053605102841573,
+            fit_cost=-0.75,
+            num_sensors=2,
+            sources=[
+                src(frame_age=0, sensor=1, num_points=1),
+                src(frame_age=2, sensor=0, num_points=1),
+            ],
         )
         obj1 = g['rsu_msgs/msg/DiscoveredObject'](
             id=1,
@@ -349,11 +361,44 @@ class Msgs:
             num_points=0,
             num_frames=1,
             points=self.cloud(header, xyz, 12, b'', 0, True),
+            yaw=0.0,
+            fit_cost=0.0,
+            num_sensors=0,
+            sources=[],
         )
         return g['rsu_msgs/msg/DiscoveredObjectArray'](header=header, objects=[obj0, obj1])
 
     def discoveredobjectarray_empty(self):
         return self.t['rsu_msgs/msg/DiscoveredObjectArray'](header=self.header(5, 6, 'site'), objects=[])
+
+    def trackedobjectarray(self):
+        g = self.t
+        header = self.header(1646667310, 153239541, 's110_base')
+        obj0 = g['rsu_msgs/msg/TrackedObject'](
+            track_id=7,
+            bbox=g['vision_msgs/msg/BoundingBox3D'](
+                center=self.pose((12.5, -3.25, 0.875), (0.0, 0.0, 0.25, 0.9682458365518543)),
+                size=self.vector3(4.625, 1.875, 1.5),
+            ),
+            yaw=0.5053605102841573,
+            velocity=self.vector3(8.5, 4.625, 0.0),
+            score=0.9375,
+            attribute='vehicle.moving',
+            num_points=212,
+        )
+        obj1 = g['rsu_msgs/msg/TrackedObject'](
+            track_id=12,
+            bbox=g['vision_msgs/msg/BoundingBox3D'](
+                center=self.pose((-20.0, 7.5, 1.25), (0.0, 0.0, 0.0, 1.0)),
+                size=self.vector3(4.0, 1.75, 1.5),
+            ),
+            yaw=0.0,
+            velocity=self.vector3(0.0, 0.0, 0.0),
+            score=0.5,
+            attribute='',
+            num_points=0,
+        )
+        return g['rsu_msgs/msg/TrackedObjectArray'](header=header, objects=[obj0, obj1])
 
 
 GOLDENS = {
@@ -367,6 +412,7 @@ GOLDENS = {
     'clock': 'rosgraph_msgs/msg/Clock',
     'discoveredobjectarray': 'rsu_msgs/msg/DiscoveredObjectArray',
     'discoveredobjectarray_empty': 'rsu_msgs/msg/DiscoveredObjectArray',
+    'trackedobjectarray': 'rsu_msgs/msg/TrackedObjectArray',
 }
 
 

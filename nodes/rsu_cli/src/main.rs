@@ -3,9 +3,10 @@
 //! Each subcommand lives in `cmd/<name>.rs` as an `Args` struct (clap) and a `run(args)` function,
 //! so tests and other commands (`demo`) can call them directly.
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
-mod cdr;
 mod cmd;
 
 /// Offline tools of rsu-autolabel: auto-labeling of vehicles in roadside-unit LiDAR.
@@ -25,6 +26,10 @@ enum Command {
     /// nuScenes detection metrics and IoU-0.3 recall of predictions against ground truth.
     Eval(cmd::eval::Args),
     /// Discover and label vehicles in a rosbag2 bag: writes DIR/labels.json (nuScenes format).
+    ///
+    /// Exit status: 0 when the whole bag was labeled, 3 when the bag is damaged and the labels
+    /// cover the frames before the damage (labels.json is written, with `meta.bag_error`), 1 on
+    /// an error (nothing written).
     Label(cmd::label::Args),
     /// The main job on the embedded default: simulate, label with every method, evaluate, print the table.
     Demo(cmd::demo::Args),
@@ -32,17 +37,26 @@ enum Command {
     Render(cmd::render::Args),
 }
 
-fn main() -> anyhow::Result<()> {
+/// Exit status of a run that wrote its outputs from part of its input only (e.g. `rsu label` on
+/// a damaged bag: labels for the frames before the damage). 0 is a complete run, 1 an error.
+pub const EXIT_PARTIAL: u8 = 3;
+
+fn main() -> anyhow::Result<ExitCode> {
     init_tracing();
     let cli = Cli::parse();
-    match cli.command {
-        Command::Inspect(args) => cmd::inspect::run(args),
-        Command::Simulate(args) => cmd::simulate::run(args).map(|_| ()),
-        Command::Eval(args) => cmd::eval::run(args),
-        Command::Label(args) => cmd::label::run(args).map(|_| ()),
-        Command::Demo(args) => cmd::demo::run(args).map(|_| ()),
-        Command::Render(args) => cmd::render::run(args),
-    }
+    let complete = match cli.command {
+        Command::Inspect(args) => cmd::inspect::run(args).map(|()| true),
+        Command::Simulate(args) => cmd::simulate::run(args).map(|_| true),
+        Command::Eval(args) => cmd::eval::run(args).map(|()| true),
+        Command::Label(args) => cmd::label::run(args).map(|s| s.complete()),
+        Command::Demo(args) => cmd::demo::run(args).map(|_| true),
+        Command::Render(args) => cmd::render::run(args).map(|()| true),
+    }?;
+    Ok(if complete {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(EXIT_PARTIAL)
+    })
 }
 
 /// Logs to stderr; `RUST_LOG` overrides the default `info` filter.

@@ -135,8 +135,9 @@ fn a_truncated_bag_labels_the_frames_before_the_damage() {
     std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
     let out = dir.path().join("labels");
     let res = label(&cut, &out, &["--ground-warmup-frames", "5"]);
-    ok(&res);
     let stderr = String::from_utf8_lossy(&res.stderr);
+    // A distinct status: labels were written, but only for part of the bag.
+    assert_eq!(res.status.code(), Some(3), "{stderr}");
     assert!(stderr.contains("damaged"), "{stderr}");
     let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
     let gt = DetectionFile::read(&sim.join("gt.json")).unwrap();

@@ -1,159 +1,50 @@
 //! `rsu label --bag PATH --out DIR [--method M] [--fixed-frame F] [--topics T1,T2] [--format LIST]`:
-//! runs object discovery straight from a rosbag2 bag (no DDS) and writes `DIR/labels.json`
+//! runs the pipeline cores straight on a rosbag2 bag (no DDS) and writes `DIR/labels.json`
 //! (nuScenes detection-results format, one key per synchronized frame).
 //!
 //! ```text
-//! bag ─► /tf_static (pre-pass) ─► site_from_sensor per topic (or --site overrides)
-//!     ─► PointCloud2 per sensor topic: CDR ─► decode (malformed: counted, skipped) ─► site frame
-//!     ─► ApproxSync by header stamp (gap --max-sync-gap-ms) ─► ground warm-up pass (first N frames)
-//!     ─► main pass: Discoverer per frame ─► [tracker ─► online refinement] ─► labels.json,
-//!        optional bird's-eye PNGs
-//!     ─► `refined`: offline refinement of every tracklet at the end ─► labels.json
+//! bag ─► BagSource (topics, /tf_static or --site, decode; malformed: counted, skipped)
+//!     ─► [ground warm-up pass: first N frames]  [MODEST: snapshot pass]
+//!     ─► DiscoveryCore ─► DiscoveredObjectArray ─┬─► labels (discovery methods)
+//!                                                ├─► TrackerCore ─► TrackedObjectArray ─► labels
+//!                                                └─► RecorderCore ─► refined labels as tracklets end
+//!     ─► labels.json, ground_model.json, optional bird's-eye PNGs
 //! ```
 //!
-//! Streams: for the discovery, tracked and online methods memory does not grow with the bag (the
-//! sync queue is bounded in message time; only the labels are kept). `refined` keeps every frame's
-//! discovered objects (boxes and points) until the offline refinement at the end. A damaged bag labels every frame before the damage, then reports the error.
+//! Every frame passes between the cores as the message the nodes exchange, so this run and a
+//! replay through the nodes make the same calls in the same order.
+//!
+//! Streams: memory does not grow with the bag for the discovery, tracked and online methods (the
+//! sync queue is bounded in message time; only the labels are kept); `refined` keeps the
+//! discovered objects a live track reaches back to. A damaged bag labels every frame before the
+//! damage, then reports the error.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
-use rsu_bag::{BagMessage, BagReader, ReadFilter};
-use rsu_msgs::RosMsg;
-use rsu_msgs::pointcloud2::{DecodeOptions, Decoder};
-use rsu_msgs::sensor_msgs::PointCloud2;
-use rsu_msgs::tf2_msgs::TFMessage;
-use rsu_perception::cluster::DbscanParams;
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+use rsu_perception::discovery::SyncFrame;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
-use rsu_perception::discovery::{
-    Clusterer, DiscoveredObject, Discoverer, DiscoveryParams, SensorCloud, SyncFrame,
-};
-use rsu_perception::flow::FlowParams;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
+use rsu_perception::refine::RefineParams;
 use rsu_perception::refine::geom::quantile;
-use rsu_perception::refine::{
-    LabelStages, Labeler, RefineParams, RefinedTrack, discovery_box, track_box,
-};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
-use rsu_perception::sim::SiteDescription;
-use rsu_perception::sync::{ApproxSync, Group};
 use rsu_perception::track::TrackerParams;
-use rsu_perception::transform::{TfTree, isometry_from_ros, transform_points};
+use rsu_pipeline::convert::{boxes_of_discovered, boxes_of_tracked, from_discovered_msg};
+use rsu_pipeline::{
+    BagSource, BagSourceOptions, DiscoveredFrame, DiscoveryCore, Flow, LabelSet, RecorderCore,
+    Stage, TrackerCore, for_each_frame,
+};
 use serde_json::json;
 
-use crate::cdr::from_cdr;
+pub use rsu_pipeline::Method;
 
-/// The static TF topic.
-const TF_STATIC_TOPIC: &str = "/tf_static";
-
-/// Discovery methods: the paper's method and the baselines of its "object discovery" table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Method {
-    /// Multi-scale discovery on the current frame, tracked, then refined offline over whole
-    /// tracklets (one size per object, re-solved poses, heading from motion, velocity): the full
-    /// pipeline, today's best labels (see `rsu demo`).
-    Refined,
-    /// Multi-scale discovery, tracked, refined online (causal, growing aggregate per track).
-    Online,
-    /// Multi-scale discovery and the tracker's filtered boxes (track ids, Kalman velocity).
-    Tracked,
-    /// Multi-scale clustering on the current frame (discovery alone; without scene flow,
-    /// aggregating earlier frames smears moving vehicles).
-    Multiscale,
-    /// Multi-scale clustering on a 3-frame window aggregated as it is (the paper's window, unaligned).
-    #[value(name = "multiscale-3f")]
-    Multiscale3f,
-    /// Multi-scale clustering on a 3-frame window, earlier frames aligned by scene flow (ICP-Flow)
-    /// and every moving point deskewed to its frame's stamp with the flow's velocity.
-    #[value(name = "multiscale-3f-flow")]
-    Multiscale3fFlow,
-    /// Single-scale DBSCAN on 1 frame (baseline).
-    #[value(name = "dbscan-1f")]
-    Dbscan1f,
-    /// Single-scale DBSCAN on 2 aggregated frames (baseline).
-    #[value(name = "dbscan-2f")]
-    Dbscan2f,
-    /// Single-scale DBSCAN on 3 aggregated frames (baseline).
-    #[value(name = "dbscan-3f")]
-    Dbscan3f,
-    /// MODEST adapted to an RSU (baseline): 1-frame DBSCAN clusters kept when ephemeral by the
-    /// persistence prior against 2 snapshots of the bag taken as traversals.
-    #[value(name = "modest-2t")]
-    Modest2t,
-    /// MODEST with 3 snapshots as traversals (baseline).
-    #[value(name = "modest-3t")]
-    Modest3t,
-}
-
-impl Method {
-    /// Every method, default first (the order of `rsu demo`'s table).
-    pub const ALL: [Method; 11] = [
-        Method::Refined,
-        Method::Online,
-        Method::Tracked,
-        Method::Multiscale,
-        Method::Multiscale3f,
-        Method::Multiscale3fFlow,
-        Method::Dbscan1f,
-        Method::Dbscan2f,
-        Method::Dbscan3f,
-        Method::Modest2t,
-        Method::Modest3t,
-    ];
-
-    /// The name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Refined => "refined",
-            Method::Online => "online",
-            Method::Tracked => "tracked",
-            Method::Multiscale => "multiscale",
-            Method::Multiscale3f => "multiscale-3f",
-            Method::Multiscale3fFlow => "multiscale-3f-flow",
-            Method::Dbscan1f => "dbscan-1f",
-            Method::Dbscan2f => "dbscan-2f",
-            Method::Dbscan3f => "dbscan-3f",
-            Method::Modest2t => "modest-2t",
-            Method::Modest3t => "modest-3t",
-        }
-    }
-
-    /// Snapshots of the bag the MODEST baselines take as traversals.
-    pub fn traversals(self) -> Option<usize> {
-        match self {
-            Method::Modest2t => Some(2),
-            Method::Modest3t => Some(3),
-            _ => None,
-        }
-    }
-
-    /// The discovery parameters of the method; `flow` aligns the earlier frames of a multi-frame
-    /// window by scene flow (always on for the `-flow` methods, meaningless for 1 frame).
-    pub fn params(self, roi_range_m: f32, flow: bool) -> DiscoveryParams {
-        let flow = flow || self == Method::Multiscale3fFlow;
-        let (clusterer, window_frames) = match self {
-            Method::Refined | Method::Online | Method::Tracked | Method::Multiscale => {
-                (Clusterer::MultiScale, 1)
-            }
-            Method::Multiscale3f | Method::Multiscale3fFlow => (Clusterer::MultiScale, 3),
-            Method::Dbscan1f | Method::Modest2t | Method::Modest3t => (Clusterer::SingleScale, 1),
-            Method::Dbscan2f => (Clusterer::SingleScale, 2),
-            Method::Dbscan3f => (Clusterer::SingleScale, 3),
-        };
-        DiscoveryParams {
-            clusterer,
-            window_frames,
-            roi_range_m,
-            single_scale: DbscanParams {
-                eps_m: 0.7,
-                min_points: 5,
-            },
-            flow: flow.then(FlowParams::default),
-            ..DiscoveryParams::default()
-        }
-    }
+/// The `--method` parser: every method's name, with its help line.
+fn method_parser() -> impl TypedValueParser<Value = Method> {
+    PossibleValuesParser::new(Method::ALL.map(|m| PossibleValue::new(m.name()).help(m.help())))
+        .try_map(|name| Method::from_name(&name).ok_or_else(|| format!("unknown method {name}")))
 }
 
 /// Arguments of `rsu label`.
@@ -166,7 +57,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Discovery method (the default is the best full pipeline the project has).
-    #[arg(long, value_enum, default_value_t = Method::Refined)]
+    #[arg(long, value_parser = method_parser(), default_value = "refined")]
     pub method: Method,
     /// Align the earlier frames of a multi-frame window onto the current one by scene flow
     /// (ICP-Flow) before aggregating them, and deskew every point with the flow's velocity and its
@@ -229,285 +120,17 @@ pub struct Summary {
     pub missing: BTreeMap<String, u64>,
     /// The bag error that ended reading early, if any.
     pub bag_error: Option<String>,
+    /// Frames dropped because a stage after discovery refused them, by reason (the run goes on).
+    pub dropped_frames: BTreeMap<String, u64>,
+    /// Sensor messages the sync dropped: arrived after a later frame was decided (`late`), or
+    /// recorded twice (`duplicate`).
+    pub sync_dropped: BTreeMap<&'static str, u64>,
 }
 
-/// A sensor of the run: its topic and, once known, its pose.
-#[derive(Debug, Clone)]
-struct Sensor {
-    topic: String,
-    site_from_sensor: Option<nalgebra::Isometry3<f64>>,
-}
-
-/// Everything needed to turn bag messages into synchronized site-frame frames.
-struct FrameSource {
-    sensors: Vec<Sensor>,
-    tf: TfTree,
-    fixed_frame: String,
-    decoders: Vec<Decoder>,
-    malformed: Vec<u64>,
-}
-
-impl FrameSource {
-    /// Decodes one sensor message into site-frame points; `Ok(None)` for a malformed message
-    /// (counted), `Err` for what must stop the run (a sensor that cannot be placed).
-    fn decode(&mut self, idx: usize, msg: &BagMessage) -> anyhow::Result<Option<(i64, SiteCloud)>> {
-        let cloud_msg: PointCloud2 = match from_cdr(&msg.data) {
-            Ok(m) => m,
-            Err(e) => {
-                self.malformed[idx] += 1;
-                tracing::warn!(topic = %msg.topic, log_time_ns = msg.log_time_ns, "skipping message that is not a PointCloud2: {e:#}");
-                return Ok(None);
-            }
-        };
-        let stamp_ns = cloud_msg.header.stamp.to_nanos();
-        let (cloud, _stats) = match self.decoders[idx].decode(&cloud_msg) {
-            Ok(c) => c,
-            Err(e) => {
-                self.malformed[idx] += 1;
-                tracing::warn!(topic = %msg.topic, stamp_ns, "skipping malformed cloud: {e}");
-                return Ok(None);
-            }
-        };
-        let sensor = &mut self.sensors[idx];
-        let site_from_sensor = match sensor.site_from_sensor {
-            Some(t) => t,
-            None => {
-                let frame = &cloud_msg.header.frame_id;
-                let t = self.tf.lookup(&self.fixed_frame, frame).with_context(|| {
-                    format!(
-                        "sensor topic {} (frame `{frame}`) cannot be placed in the site frame `{}`: \
-                         no /tf_static chain and no --site entry for it",
-                        sensor.topic, self.fixed_frame
-                    )
-                })?;
-                sensor.site_from_sensor = Some(t);
-                t
-            }
-        };
-        let mut xyz = cloud.xyz;
-        transform_points(&site_from_sensor, &mut xyz);
-        Ok(Some((
-            stamp_ns,
-            SiteCloud {
-                xyz,
-                time_offset_ns: cloud.time_offset_ns,
-            },
-        )))
-    }
-}
-
-/// One sensor's decoded cloud in the site frame, with the per-point offsets within its sweep
-/// (empty when the cloud has no time field).
-struct SiteCloud {
-    xyz: Vec<[f32; 3]>,
-    time_offset_ns: Vec<u32>,
-}
-
-fn to_frame(g: Group<SiteCloud>, sensors: &[Sensor]) -> SyncFrame {
-    SyncFrame {
-        stamp_ns: g.stamp_ns,
-        clouds: g
-            .members
-            .into_iter()
-            .map(|(i, stamp_ns, c)| {
-                let lag_ns = stamp_ns - g.stamp_ns;
-                SensorCloud {
-                    sensor: i as u8,
-                    time_s: c
-                        .time_offset_ns
-                        .iter()
-                        .map(|&t| ((lag_ns + i64::from(t)) as f64 * 1e-9) as f32)
-                        .collect(),
-                    xyz_site: c.xyz,
-                    origin_site: sensors[i].site_from_sensor.map(|t| {
-                        let o = t.translation.vector;
-                        [o.x as f32, o.y as f32, o.z as f32]
-                    }),
-                }
-            })
-            .collect(),
-    }
-}
-
-/// Streams the bag's synchronized frames into `each` (at most `max_frames`); returns the bag error
-/// that ended reading early, if any (the frames before it were delivered).
-fn for_each_frame(
-    reader: &BagReader,
-    src: &mut FrameSource,
-    max_gap_ns: i64,
-    max_frames: Option<usize>,
-    sync_stats: &mut Vec<u64>,
-    mut each: impl FnMut(SyncFrame) -> anyhow::Result<()>,
-) -> anyhow::Result<Option<String>> {
-    let topics: Vec<String> = src.sensors.iter().map(|s| s.topic.clone()).collect();
-    let mut sync: ApproxSync<SiteCloud> =
-        ApproxSync::new(topics.clone(), max_gap_ns, 2 * max_gap_ns.max(50_000_000));
-    let filter = ReadFilter {
-        topics: Some(topics.iter().cloned().collect()),
-        ..ReadFilter::all()
-    };
-    let mut done = 0_usize;
-    let mut bag_error = None;
-    'outer: for m in reader.messages(&filter) {
-        let msg = match m {
-            Ok(m) => m,
-            Err(e) => {
-                bag_error = Some(format!("{e}"));
-                break;
-            }
-        };
-        let Some(idx) = sync.index_of(&msg.topic) else {
-            continue;
-        };
-        let Some((stamp, xyz)) = src.decode(idx, &msg)? else {
-            continue;
-        };
-        for g in sync.push(idx, stamp, xyz) {
-            each(to_frame(g, &src.sensors))?;
-            done += 1;
-            if max_frames.is_some_and(|n| done >= n) {
-                break 'outer;
-            }
-        }
-    }
-    if max_frames.is_none_or(|n| done < n) {
-        for g in sync.finish() {
-            if max_frames.is_some_and(|n| done >= n) {
-                break;
-            }
-            each(to_frame(g, &src.sensors))?;
-            done += 1;
-        }
-    }
-    *sync_stats = sync.stats().missing.clone();
-    Ok(bag_error)
-}
-
-/// Reads /tf_static into a tree (later transforms of the same edge replace earlier ones).
-fn read_tf_static(reader: &BagReader) -> anyhow::Result<TfTree> {
-    let mut tree = TfTree::new();
-    if reader.topic(TF_STATIC_TOPIC).is_none() {
-        return Ok(tree);
-    }
-    let filter = ReadFilter {
-        topics: Some([TF_STATIC_TOPIC.to_string()].into()),
-        ..ReadFilter::all()
-    };
-    for m in reader.messages(&filter) {
-        let m = match m {
-            Ok(m) => m,
-            Err(e) => {
-                tracing::warn!("bag damaged while reading /tf_static: {e}");
-                break;
-            }
-        };
-        let tf: TFMessage = match from_cdr(&m.data) {
-            Ok(t) => t,
-            Err(e) => {
-                tracing::warn!("skipping malformed /tf_static message: {e:#}");
-                continue;
-            }
-        };
-        for t in tf.transforms {
-            let tr = &t.transform.translation;
-            let q = &t.transform.rotation;
-            let Some(iso) = isometry_from_ros([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w]) else {
-                tracing::warn!(parent = %t.header.frame_id, child = %t.child_frame_id, "skipping non-finite /tf_static transform");
-                continue;
-            };
-            tree.insert(&t.header.frame_id, &t.child_frame_id, iso)
-                .with_context(|| format!("/tf_static in {}", reader.path().display()))?;
-        }
-    }
-    Ok(tree)
-}
-
-/// The labels of one frame's objects.
-pub fn boxes_of(stamp_ns: i64, objects: &[DiscoveredObject]) -> Vec<DetectionBox> {
-    objects
-        .iter()
-        .map(|o| DetectionBox {
-            num_pts: Some(o.num_points),
-            ..discovery_box(stamp_ns, o)
-        })
-        .collect()
-}
-
-/// The stages after discovery for the tracking methods, and what each labels per frame.
-struct Stages {
-    labeler: Labeler,
-    method: Method,
-    /// The refinement's stationary speed, which the tracked labels' attributes use too.
-    stationary_speed_mps: f64,
-}
-
-impl Stages {
-    fn new(method: Method) -> anyhow::Result<Option<Self>> {
-        let stages = match method {
-            Method::Refined => LabelStages {
-                online: false,
-                offline: true,
-            },
-            Method::Online => LabelStages {
-                online: true,
-                offline: false,
-            },
-            Method::Tracked => LabelStages::default(),
-            _ => return Ok(None),
-        };
-        let refine = RefineParams::default();
-        let stationary_speed_mps = refine.stationary_speed_mps;
-        let labeler = Labeler::new(TrackerParams::default(), refine, stages)
-            .context("tracking and refinement parameters")?;
-        Ok(Some(Self {
-            labeler,
-            method,
-            stationary_speed_mps,
-        }))
-    }
-
-    /// The frame's labels after tracking (and online refinement). Offline refinement labels the
-    /// earlier frames of each track that ended here: those boxes go straight into `labels`.
-    fn frame(
-        &mut self,
-        stamp_ns: i64,
-        objects: Vec<DiscoveredObject>,
-        labels: &mut DetectionFile,
-    ) -> anyhow::Result<Vec<DetectionBox>> {
-        let out = self
-            .labeler
-            .push(stamp_ns, objects)
-            .with_context(|| format!("tracking frame {stamp_ns}"))?;
-        add_refined(labels, &out.offline);
-        Ok(match self.method {
-            Method::Online => out.online.iter().map(|b| b.detection_box()).collect(),
-            Method::Tracked => out
-                .tracked
-                .iter()
-                .map(|o| track_box(stamp_ns, o, self.stationary_speed_mps))
-                .collect(),
-            _ => Vec::new(),
-        })
-    }
-
-    /// Offline refinement of the tracks still open at the end (`refined` only).
-    fn finish(self, labels: &mut DetectionFile) -> anyhow::Result<()> {
-        let (_, refined) = self.labeler.finish().context("offline refinement")?;
-        add_refined(labels, &refined);
-        Ok(())
-    }
-}
-
-/// Adds refined tracks' boxes to the labels of their frames.
-fn add_refined(labels: &mut DetectionFile, tracks: &[RefinedTrack]) {
-    for t in tracks {
-        for b in &t.boxes {
-            labels
-                .results
-                .entry(DetectionFile::token(b.stamp_ns))
-                .or_default()
-                .push(b.detection_box());
-        }
+impl Summary {
+    /// True when the labels cover the whole bag: it was read to its end.
+    pub fn complete(&self) -> bool {
+        self.bag_error.is_none()
     }
 }
 
@@ -562,155 +185,295 @@ pub fn render_frame(
         .with_context(|| format!("writing {}", path.display()))
 }
 
-/// A bag opened for reading frames: the reader, the sorted sensor topics and their frame source.
-pub(crate) struct OpenedBag {
-    /// The reader.
-    pub reader: BagReader,
-    /// Sensor topics, sorted.
-    pub topics: Vec<String>,
-    /// The fixed (site) frame.
-    pub fixed_frame: String,
-    src: FrameSource,
+/// The largest `--max-sync-gap-ms`: one minute (sensors of one frame further apart than that
+/// are not one frame).
+const MAX_SYNC_GAP_MS: f64 = 60_000.0;
+
+/// The cores after discovery, as the method asks.
+enum After {
+    Discovery,
+    Tracker(TrackerCore),
+    Recorder(RecorderCore),
 }
 
-/// Opens a bag and resolves its sensors (DESIGN.md's `rsu label` rules for topics, extrinsics and
-/// the fixed frame); errors name what is missing.
-pub(crate) fn open_bag(
-    bag: &Path,
-    topics_arg: &[String],
-    site_path: &Option<PathBuf>,
-    fixed_frame_arg: &Option<String>,
-) -> anyhow::Result<OpenedBag> {
-    let reader = BagReader::open(bag).with_context(|| format!("opening bag {}", bag.display()))?;
-    let cloud_topics: Vec<String> = reader
-        .topics()
-        .iter()
-        .filter(|t| t.type_name == PointCloud2::ROS_NAME)
-        .map(|t| t.name.clone())
+impl After {
+    fn new(method: Method) -> anyhow::Result<Self> {
+        let params = || (TrackerParams::default(), RefineParams::default());
+        Ok(match method.stage() {
+            Stage::Discovery => After::Discovery,
+            Stage::Tracker { online } => {
+                let (t, r) = params();
+                After::Tracker(
+                    TrackerCore::new(t, r, online).context("tracking and refinement parameters")?,
+                )
+            }
+            Stage::Recorder => {
+                let (t, r) = params();
+                After::Recorder(
+                    RecorderCore::new(t, r).context("tracking and refinement parameters")?,
+                )
+            }
+        })
+    }
+
+    /// The frame's own labels; the recorder's refined labels of earlier frames go straight into
+    /// `labels`.
+    fn frame(
+        &mut self,
+        frame: &DiscoveredFrame,
+        labels: &mut LabelSet,
+    ) -> anyhow::Result<Vec<DetectionBox>> {
+        Ok(match self {
+            After::Discovery => boxes_of_discovered(
+                &from_discovered_msg(&frame.msg).context("reading back a discovered frame")?,
+            ),
+            After::Tracker(core) => boxes_of_tracked(&core.push(&frame.msg)?),
+            After::Recorder(core) => {
+                labels.add(core.push(&frame.msg)?);
+                Vec::new()
+            }
+        })
+    }
+
+    /// Ends the input (the recorder refines the tracklets still open).
+    fn finish(self, labels: &mut LabelSet) -> anyhow::Result<()> {
+        if let After::Recorder(core) = self {
+            labels.add(core.finish().context("offline refinement")?);
+        }
+        Ok(())
+    }
+}
+
+/// Learns the ground model from the bag's first `frames` synchronized frames (a pass of its own,
+/// before labeling from the start).
+fn warm_up_ground(
+    src: &mut BagSource,
+    core: &mut DiscoveryCore,
+    frames: usize,
+) -> anyhow::Result<usize> {
+    let mut assembler = core.new_assembler();
+    let mut k = 0;
+    for_each_frame(src, &mut assembler, Some(frames), |f| {
+        core.learn_ground(&f);
+        k += 1;
+        Ok(())
+    })?;
+    Ok(k)
+}
+
+/// MODEST baselines: `t` snapshots spread over the bag become the traversals of the persistence
+/// prior (a pass over the whole bag; offline only).
+fn build_traversals(
+    src: &mut BagSource,
+    core: &mut DiscoveryCore,
+    method: Method,
+    t: usize,
+    roi_range_m: f32,
+) -> anyhow::Result<()> {
+    let expected = src.expected_frames();
+    let picks: Vec<u64> = (0..t as u64)
+        .map(|k| ((2 * k + 1) * expected) / (2 * t as u64))
         .collect();
-    let mut topics: Vec<String> = if topics_arg.is_empty() {
-        if cloud_topics.is_empty() {
-            let all: Vec<String> = reader
-                .topics()
-                .iter()
-                .map(|t| format!("{} ({})", t.name, t.type_name))
-                .collect();
-            bail!(
-                "bag {} has no {} topic to label (topics: {})",
-                bag.display(),
-                PointCloud2::ROS_NAME,
-                if all.is_empty() {
-                    "none".to_string()
-                } else {
-                    all.join(", ")
-                }
+    let r2 = roi_range_m * roi_range_m;
+    let mut snapshots = Vec::with_capacity(t);
+    let mut k = 0_u64;
+    let mut assembler = core.new_assembler();
+    for_each_frame(src, &mut assembler, None, |f| {
+        if picks.contains(&k) {
+            snapshots.push(
+                f.clouds
+                    .iter()
+                    .flat_map(|c| c.xyz_site.iter().copied())
+                    .filter(|p| p[0] * p[0] + p[1] * p[1] <= r2)
+                    .collect::<Vec<[f32; 3]>>(),
             );
         }
-        cloud_topics.clone()
-    } else {
-        for t in topics_arg {
-            if !cloud_topics.contains(t) {
-                bail!(
-                    "--topics {t}: not a {} topic of bag {} (its cloud topics: {})",
-                    PointCloud2::ROS_NAME,
-                    bag.display(),
-                    cloud_topics.join(", ")
-                );
-            }
-        }
-        topics_arg.to_vec()
-    };
-    topics.sort();
-    topics.dedup();
-
-    let site = match site_path {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading site config {}", p.display()))?;
-            Some(
-                serde_yaml::from_str::<SiteDescription>(&text)
-                    .with_context(|| format!("parsing site config {}", p.display()))?,
-            )
-        }
-        None => None,
-    };
-    let tf = read_tf_static(&reader)?;
-    let mut sensors: Vec<Sensor> = topics
-        .iter()
-        .map(|t| Sensor {
-            topic: t.clone(),
-            site_from_sensor: None,
-        })
-        .collect();
-    if let Some(site) = &site {
-        for s in &mut sensors {
-            if let Some(ss) = site.sensors.iter().find(|ss| ss.topic == s.topic) {
-                s.site_from_sensor = Some(ss.site_from_sensor());
-            }
-        }
-    }
-    let unplaced: Vec<&str> = sensors
-        .iter()
-        .filter(|s| s.site_from_sensor.is_none())
-        .map(|s| s.topic.as_str())
-        .collect();
-    if tf.is_empty() && !unplaced.is_empty() {
-        bail!(
-            "bag {} has no /tf_static and no --site config places sensor topic(s) {}: \
-             cannot put their clouds in the site frame",
-            bag.display(),
-            unplaced.join(", ")
-        );
-    }
-    let fixed_frame = match (fixed_frame_arg, &site) {
-        (Some(f), _) => f.clone(),
-        (None, Some(s)) => s.site_frame.clone(),
-        (None, None) => tf
-            .root()
-            .context("choosing the fixed frame from /tf_static (use --fixed-frame)")?,
-    };
-    let n = sensors.len();
-    let src = FrameSource {
-        sensors,
-        tf,
-        fixed_frame: fixed_frame.clone(),
-        decoders: (0..n)
-            .map(|_| {
-                Decoder::new(DecodeOptions {
-                    intensity: false,
-                    ring: false,
-                    time: true,
-                })
-            })
-            .collect(),
-        malformed: vec![0; n],
-    };
-    Ok(OpenedBag {
-        reader,
-        topics,
-        fixed_frame,
-        src,
-    })
+        k += 1;
+        Ok(())
+    })?;
+    let pp = PpParams::default();
+    let traversals = Traversals::new(snapshots, &pp).with_context(|| {
+        format!(
+            "{}: building the persistence prior from {t} snapshots of {k} frames",
+            method.name()
+        )
+    })?;
+    tracing::info!(snapshots = ?picks, "MODEST traversals indexed");
+    core.set_traversals(traversals, pp);
+    Ok(())
 }
 
-impl OpenedBag {
-    /// Streams synchronized frames (see [`for_each_frame`]); returns the bag error that ended
-    /// reading early, if any.
-    pub(crate) fn frames(
-        &mut self,
-        max_gap_ns: i64,
-        max_frames: Option<usize>,
-        each: impl FnMut(SyncFrame) -> anyhow::Result<()>,
-    ) -> anyhow::Result<Option<String>> {
-        let mut missing = Vec::new();
-        for_each_frame(
-            &self.reader,
-            &mut self.src,
-            max_gap_ns,
-            max_frames,
-            &mut missing,
-            each,
+/// The class of a frame-level error, for the summary's counts: its root cause with every number
+/// (stamps, counts) written as `N`.
+fn drop_reason(e: &anyhow::Error) -> String {
+    let text = e.root_cause().to_string();
+    let mut out = String::with_capacity(text.len());
+    let mut in_number = false;
+    for c in text.chars() {
+        if c.is_ascii_digit() {
+            if !in_number {
+                out.push('N');
+            }
+            in_number = true;
+        } else {
+            in_number = false;
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Checks, before any work, that the outputs can be written: `dir` is (or can be made) a
+/// writable directory and no output path in it is a directory.
+fn check_writable(dir: &Path, outputs: &[&str]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for name in outputs {
+        let p = dir.join(name);
+        if p.is_dir() {
+            bail!("cannot write {}: it is a directory", p.display());
+        }
+    }
+    let probe = dir.join(format!(".rsu-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("output directory {} is not writable", dir.display()))?;
+    std::fs::remove_file(&probe)
+        .with_context(|| format!("removing the write test file {}", probe.display()))?;
+    Ok(())
+}
+
+/// Writes `text` to `path` atomically (a temporary file beside it, then a rename).
+fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
+    let tmp = path.with_extension("json.tmp");
+    let result = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.with_context(|| format!("writing {}", path.display()))
+}
+
+/// The progress bar of the labeling pass.
+fn progress_bar(quiet: bool, expected: u64, method: Method) -> indicatif::ProgressBar {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(expected)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} frames, {per_sec}, ETA {eta}",
         )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("rsu label ({})", method.name()));
+    bar
+}
+
+/// The labeling pass's state: what each discovered frame updates.
+struct Pass<'a> {
+    args: &'a Args,
+    gt: Option<DetectionFile>,
+    after: After,
+    labels: LabelSet,
+    times_ms: Vec<f64>,
+    frames: u64,
+    expected: u64,
+    log_every: u64,
+    started: Instant,
+    bar: indicatif::ProgressBar,
+    /// Frames to render once every label is known (offline refinement labels a frame when the
+    /// tracks through it end, after the frame has gone by): path, frame, title.
+    deferred: Vec<(PathBuf, SyncFrame, String)>,
+    /// Frames a stage after discovery refused, by reason.
+    dropped: BTreeMap<String, u64>,
+}
+
+/// Warnings logged per reason a frame is dropped; the rest are counted in the summary only.
+const DROP_WARNINGS: u64 = 5;
+
+impl Pass<'_> {
+    /// Labels one discovered frame; `t` is when its discovery started.
+    fn frame(&mut self, f: DiscoveredFrame, t: Instant) -> anyhow::Result<()> {
+        let stamp_ns = f.frame.stamp_ns;
+        let b = match self.after.frame(&f, &mut self.labels) {
+            Ok(b) => b,
+            Err(e) => {
+                // A frame-level error (e.g. a stamp the tracker has already seen) costs that
+                // frame, never the run.
+                let reason = drop_reason(&e);
+                let count = self.dropped.entry(reason).or_default();
+                *count += 1;
+                if *count <= DROP_WARNINGS {
+                    tracing::warn!(stamp_ns, "dropping frame: {e:#}");
+                }
+                return Ok(());
+            }
+        };
+        self.times_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(dir) = &self.args.render
+            && self
+                .frames
+                .is_multiple_of(self.args.render_every.max(1) as u64)
+        {
+            let token = DetectionFile::token(stamp_ns);
+            let title = format!(
+                "{} {} {}",
+                self.args.method.name(),
+                token,
+                if f.stats.learned_ground {
+                    ""
+                } else {
+                    "(ground: per-frame)"
+                }
+            );
+            let path = dir.join(format!("{token}.png"));
+            if matches!(self.after, After::Recorder(_)) {
+                self.deferred.push((path, f.frame, title));
+            } else {
+                let gt_boxes = self
+                    .gt
+                    .as_ref()
+                    .and_then(|g| g.results.get(&token))
+                    .map_or(&[][..], |v| v.as_slice());
+                render_frame(&path, &f.frame, &b, gt_boxes, &title)?;
+            }
+        }
+        // The recorder may already have labeled this frame (a track that ended here).
+        self.labels.frame(stamp_ns, b);
+        self.frames += 1;
+        self.bar.inc(1);
+        if self.frames.is_multiple_of(self.log_every) {
+            let rate = self.frames as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+            let eta = self.expected.saturating_sub(self.frames) as f64 / rate.max(1e-9);
+            tracing::info!(
+                frames = self.frames,
+                of = self.expected,
+                rate = format!("{rate:.1}/s"),
+                eta_s = format!("{eta:.0}"),
+                "labeling"
+            );
+        }
+        Ok(())
+    }
+
+    /// Renders the frames held for the refined labels.
+    fn render_deferred(&self) -> anyhow::Result<()> {
+        for (path, frame, title) in &self.deferred {
+            let token = DetectionFile::token(frame.stamp_ns);
+            let gt_boxes = self
+                .gt
+                .as_ref()
+                .and_then(|g| g.results.get(&token))
+                .map_or(&[][..], |v| v.as_slice());
+            render_frame(
+                path,
+                frame,
+                self.labels.get(frame.stamp_ns),
+                gt_boxes,
+                title,
+            )?;
+        }
+        Ok(())
     }
 }
 
@@ -723,21 +486,28 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         }
     }
     anyhow::ensure!(
-        args.max_sync_gap_ms.is_finite() && args.max_sync_gap_ms >= 0.0,
-        "--max-sync-gap-ms must be a non-negative number, got {}",
+        args.max_sync_gap_ms.is_finite() && (0.0..=MAX_SYNC_GAP_MS).contains(&args.max_sync_gap_ms),
+        "--max-sync-gap-ms must be in 0..={MAX_SYNC_GAP_MS}, got {}",
         args.max_sync_gap_ms
     );
-    let OpenedBag {
-        reader,
-        topics,
-        fixed_frame,
-        mut src,
-    } = open_bag(&args.bag, &args.topics, &args.site, &args.fixed_frame)?;
-    let n = topics.len();
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    anyhow::ensure!(
+        args.roi_range_m.is_finite() && args.roi_range_m > 0.0,
+        "--roi-range-m must be a positive number of metres, got {}",
+        args.roi_range_m
+    );
+    let mut src = BagSource::open(
+        &args.bag,
+        &BagSourceOptions {
+            topics: args.topics.clone(),
+            site: args.site.clone(),
+            fixed_frame: args.fixed_frame.clone(),
+        },
+    )?;
+    let topics = src.placer.topics().to_vec();
+    let fixed_frame = src.placer.fixed_frame().to_owned();
+    check_writable(&args.out, &["labels.json", "ground_model.json"])?;
     if let Some(r) = &args.render {
-        std::fs::create_dir_all(r).with_context(|| format!("creating {}", r.display()))?;
+        check_writable(r, &[])?;
     }
     let gt = match (&args.render, &args.gt) {
         (Some(_), Some(p)) => {
@@ -747,171 +517,64 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     };
     let max_gap_ns = (args.max_sync_gap_ms * 1e6).round() as i64;
     let params = args.method.params(args.roi_range_m, args.flow);
-    let mut discoverer = Discoverer::new(params, n as u32).context("discovery parameters")?;
-    let mut missing = vec![0_u64; n];
+    let mut core = DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone())
+        .context("discovery parameters")?;
 
-    // Pass 1: learn the site's ground model.
+    // Passes before labeling: the site's ground model, MODEST's traversals.
+    src.placer.warn = false;
     if args.ground_warmup_frames > 0 {
         let t = Instant::now();
-        let mut k = 0;
-        for_each_frame(
-            &reader,
-            &mut src,
-            max_gap_ns,
-            Some(args.ground_warmup_frames),
-            &mut missing,
-            |f| {
-                discoverer.learn_ground(&f);
-                k += 1;
-                Ok(())
-            },
-        )?;
+        let k = warm_up_ground(&mut src, &mut core, args.ground_warmup_frames)?;
         tracing::info!(
             frames = k,
             seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
             "ground model warmed up"
         );
     }
-
-    let expected = reader.topic(&topics[0]).map_or(0, |t| t.message_count);
-    // MODEST baselines: snapshots spread over the bag are the traversals of the persistence prior.
     if let Some(t) = args.method.traversals() {
-        let picks: Vec<u64> = (0..t as u64)
-            .map(|k| ((2 * k + 1) * expected) / (2 * t as u64))
-            .collect();
-        let r2 = args.roi_range_m * args.roi_range_m;
-        let mut snapshots = Vec::with_capacity(t);
-        let mut k = 0_u64;
-        for_each_frame(&reader, &mut src, max_gap_ns, None, &mut missing, |f| {
-            if picks.contains(&k) {
-                snapshots.push(
-                    f.clouds
-                        .iter()
-                        .flat_map(|c| c.xyz_site.iter().copied())
-                        .filter(|p| p[0] * p[0] + p[1] * p[1] <= r2)
-                        .collect::<Vec<[f32; 3]>>(),
-                );
-            }
-            k += 1;
-            Ok(())
-        })?;
-        let pp = PpParams::default();
-        let traversals = Traversals::new(snapshots, &pp).with_context(|| {
-            format!(
-                "{}: building the persistence prior from {t} snapshots of {k} frames",
-                args.method.name()
-            )
-        })?;
-        tracing::info!(snapshots = ?picks, "MODEST traversals indexed");
-        discoverer.set_traversals(traversals, pp);
+        build_traversals(&mut src, &mut core, args.method, t, args.roi_range_m)?;
     }
+    src.placer.warn = true;
+    src.placer.reset_counts();
 
-    // Pass 2: label every frame.
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(expected)
+    // The labeling pass.
+    let expected = src.expected_frames();
+    let mut pass = Pass {
+        args: &args,
+        gt,
+        after: After::new(args.method)?,
+        labels: LabelSet::new(),
+        times_ms: Vec::new(),
+        frames: 0,
+        expected,
+        log_every: (expected / 10).max(20),
+        started: Instant::now(),
+        bar: progress_bar(args.quiet, expected, args.method),
+        deferred: Vec::new(),
+        dropped: BTreeMap::new(),
     };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} frames, {per_sec}, ETA {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("rsu label ({})", args.method.name()));
-    let mut labels = DetectionFile::default();
-    let mut stages = Stages::new(args.method)?;
-    let mut times_ms = Vec::new();
-    let mut frames = 0_u64;
-    let mut boxes = 0_u64;
-    let log_every = (expected / 10).max(20);
-    let pass_start = Instant::now();
-    // Frames to render once every label is known (offline refinement labels a frame when the
-    // tracks through it end, after the frame has gone by): path, frame, title.
-    let defer_render = matches!(args.method, Method::Refined);
-    let mut deferred: Vec<(PathBuf, SyncFrame, String)> = Vec::new();
-    let bag_error = for_each_frame(&reader, &mut src, max_gap_ns, None, &mut missing, |f| {
-        let t = Instant::now();
-        let (objects, stats) = discoverer.process(&f);
-        let b = match &mut stages {
-            Some(st) => st.frame(f.stamp_ns, objects, &mut labels)?,
-            None => boxes_of(f.stamp_ns, &objects),
-        };
-        times_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        boxes += b.len() as u64;
-        if let Some(dir) = &args.render
-            && frames.is_multiple_of(args.render_every.max(1) as u64)
-        {
-            let token = DetectionFile::token(f.stamp_ns);
-            let gt_boxes = gt
-                .as_ref()
-                .and_then(|g| g.results.get(&token))
-                .map_or(&[][..], |v| v.as_slice());
-            let title = format!(
-                "{} {} {}",
-                args.method.name(),
-                token,
-                if stats.learned_ground {
-                    ""
-                } else {
-                    "(ground: per-frame)"
-                }
-            );
-            let path = dir.join(format!("{token}.png"));
-            if defer_render {
-                deferred.push((path, f.clone(), title));
-            } else {
-                render_frame(&path, &f, &b, gt_boxes, &title)?;
-            }
+    let bag_error = src.for_each_input(|input| {
+        for frame in core.assemble(input)? {
+            let t = Instant::now();
+            pass.frame(core.discover(frame), t)?;
         }
-        // Offline refinement may already have labeled this frame (a track that ended here).
-        labels
-            .results
-            .entry(DetectionFile::token(f.stamp_ns))
-            .or_default()
-            .extend(b);
-        frames += 1;
-        bar.inc(1);
-        if frames.is_multiple_of(log_every) {
-            let rate = frames as f64 / pass_start.elapsed().as_secs_f64().max(1e-9);
-            let eta = expected.saturating_sub(frames) as f64 / rate.max(1e-9);
-            tracing::info!(
-                frames,
-                of = expected,
-                rate = format!("{rate:.1}/s"),
-                eta_s = format!("{eta:.0}"),
-                "labeling"
-            );
-        }
-        Ok(())
+        Ok(Flow::Continue)
     })?;
-    bar.finish_and_clear();
-    if let Some(st) = stages {
+    for frame in core.finish_sync() {
         let t = Instant::now();
-        st.finish(&mut labels)?;
-        tracing::info!(
-            seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
-            "tracking and refinement finished"
-        );
+        pass.frame(core.discover(frame), t)?;
     }
-    for boxes in labels.results.values_mut() {
-        boxes.sort_by(|a, b| {
-            b.detection_score
-                .total_cmp(&a.detection_score)
-                .then(a.translation[0].total_cmp(&b.translation[0]))
-                .then(a.translation[1].total_cmp(&b.translation[1]))
-        });
-    }
-    for (path, frame, title) in &deferred {
-        let token = DetectionFile::token(frame.stamp_ns);
-        let pred = labels.results.get(&token).map_or(&[][..], |v| v.as_slice());
-        let gt_boxes = gt
-            .as_ref()
-            .and_then(|g| g.results.get(&token))
-            .map_or(&[][..], |v| v.as_slice());
-        render_frame(path, frame, pred, gt_boxes, title)?;
-    }
+    pass.bar.finish_and_clear();
+    let t = Instant::now();
+    let after = std::mem::replace(&mut pass.after, After::Discovery);
+    after.finish(&mut pass.labels)?;
+    tracing::info!(
+        seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
+        "tracking and refinement finished"
+    );
+    pass.labels.sort();
+    pass.render_deferred()?;
+    let frames = pass.frames;
     if let Some(e) = &bag_error {
         tracing::warn!(
             "bag {} is damaged: {e}; labeled the {frames} frames before the damage",
@@ -919,38 +582,38 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         );
     }
 
-    labels
-        .meta
-        .insert("method".into(), json!(args.method.name()));
-    labels
-        .meta
-        .insert("bag".into(), json!(args.bag.display().to_string()));
-    labels.meta.insert("fixed_frame".into(), json!(fixed_frame));
-    labels.meta.insert("sensors".into(), json!(topics));
-    labels.meta.insert("use_lidar".into(), json!(true));
-    labels.meta.insert("use_camera".into(), json!(false));
+    let mut labels = pass.labels;
+    let meta = labels.meta_mut();
+    meta.insert("method".into(), json!(args.method.name()));
+    meta.insert("bag".into(), json!(args.bag.display().to_string()));
+    meta.insert("fixed_frame".into(), json!(fixed_frame));
+    meta.insert("sensors".into(), json!(topics));
+    meta.insert("use_lidar".into(), json!(true));
+    meta.insert("use_camera".into(), json!(false));
     if let Some(e) = &bag_error {
-        labels.meta.insert("bag_error".into(), json!(e));
+        meta.insert("bag_error".into(), json!(e));
     }
     let labels_path = args.out.join("labels.json");
     labels
         .write(&labels_path)
         .with_context(|| format!("writing {}", labels_path.display()))?;
-    std::fs::write(
-        args.out.join("ground_model.json"),
-        discoverer
+    write_atomic(
+        &args.out.join("ground_model.json"),
+        &core
             .ground()
             .to_json()
             .context("serialising the ground model")?,
-    )
-    .with_context(|| format!("writing {}", args.out.join("ground_model.json").display()))?;
+    )?;
 
-    let mut sorted = times_ms.clone();
+    let dropped_frames = std::mem::take(&mut pass.dropped);
+    let mut sorted = pass.times_ms;
     sorted.sort_by(f64::total_cmp);
+    let sync = core.sync_stats();
+    let missing = &sync.missing;
     let summary = Summary {
         labels_path,
         frames,
-        boxes,
+        boxes: labels.boxes() as u64,
         discovery_ms: [
             quantile(&mut sorted, 0.5).unwrap_or(0.0),
             quantile(&mut sorted, 0.95).unwrap_or(0.0),
@@ -960,7 +623,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         malformed: topics
             .iter()
             .cloned()
-            .zip(src.malformed.iter().copied())
+            .zip(src.placer.malformed().iter().copied())
             .filter(|(_, c)| *c > 0)
             .collect(),
         missing: topics
@@ -970,6 +633,11 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             .filter(|(_, c)| *c > 0)
             .collect(),
         bag_error,
+        dropped_frames,
+        sync_dropped: [("late", sync.late), ("duplicate", sync.duplicates)]
+            .into_iter()
+            .filter(|(_, c)| *c > 0)
+            .collect(),
     };
     tracing::info!(
         frames = summary.frames,
@@ -986,6 +654,30 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     }
     for (t, c) in &summary.missing {
         tracing::warn!(topic = %t, frames = c, "frames labeled without this sensor");
+    }
+    for (why, c) in &summary.sync_dropped {
+        tracing::warn!(
+            messages = c,
+            "sensor messages dropped by the frame sync ({why})"
+        );
+    }
+    for (why, c) in &summary.dropped_frames {
+        tracing::warn!(frames = c, "frames dropped: {why}");
+    }
+    for (t, n) in topics
+        .iter()
+        .map(|t| (t, src.reader.topic(t).map_or(0, |i| i.message_count)))
+    {
+        if n == 0 {
+            tracing::warn!(topic = %t, "sensor topic has no messages in the bag");
+        }
+    }
+    if summary.frames == 0 {
+        tracing::warn!(
+            "no frame was labeled: {} holds no decodable cloud of {}",
+            args.bag.display(),
+            topics.join(", ")
+        );
     }
     Ok(summary)
 }

@@ -10,7 +10,9 @@ use rsu_perception::discovery::SyncFrame;
 use rsu_perception::labels::{DetectionFile, VEHICLE};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
 
-use super::label::{bev_box, frame_points, open_bag};
+use rsu_pipeline::{BagSource, BagSourceOptions, FrameAssembler, for_each_frame};
+
+use super::label::{bev_box, frame_points};
 
 /// Arguments of `rsu render`.
 #[derive(Debug, Clone, clap::Args)]
@@ -72,7 +74,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let gt = read(&args.gt, "--gt")?;
     let pred = read(&args.pred, "--pred")?;
-    let mut bag = open_bag(&args.bag, &args.topics, &args.site, &args.fixed_frame)?;
+    let mut bag = BagSource::open(
+        &args.bag,
+        &BagSourceOptions {
+            topics: args.topics.clone(),
+            site: args.site.clone(),
+            fixed_frame: args.fixed_frame.clone(),
+        },
+    )?;
+    let mut assembler = FrameAssembler::new(bag.placer.topics().to_vec(), 50_000_000);
     let mut found: Option<SyncFrame> = None;
     let mut k = 0_usize;
     let limit = if args.stamp.is_some() {
@@ -80,7 +90,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         Some(args.frame + 1)
     };
-    let bag_error = bag.frames(50_000_000, limit, |f| {
+    let bag_error = for_each_frame(&mut bag, &mut assembler, limit, |f| {
         let hit = match args.stamp {
             Some(s) => f.stamp_ns == s,
             None => k == args.frame,
@@ -131,7 +141,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         gt: &gt_boxes,
         pred: &pred_boxes,
         range_m: (args.range_m > 0.0).then_some(args.range_m),
-        title: format!("{} FRAME {token}", bag.fixed_frame),
+        title: format!("{} FRAME {token}", bag.placer.fixed_frame()),
     };
     let view = BevView {
         half_extent_m: args.half_extent_m,

@@ -25,7 +25,6 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::cdr::to_cdr;
 use rsu_bag::{BagWriter, ChunkCompression, WriterOptions, qos_profiles_yaml};
 use rsu_msgs::RosMsg;
 use rsu_msgs::builtin_interfaces::Time;
@@ -39,6 +38,7 @@ use rsu_perception::labels::DetectionFile;
 use rsu_perception::sim::{
     DEFAULT_SCENARIO, DEFAULT_SEED, SWEEP_PERIOD_NS, Scenario, SimFrame, Simulator,
 };
+use rsu_pipeline::cdr::to_cdr;
 
 /// Arguments of `rsu simulate`.
 #[derive(Debug, Clone, clap::Args)]
