@@ -9,6 +9,7 @@ pub mod cluster;
 pub mod discovery;
 pub mod eval;
 pub mod flow;
+pub mod geom;
 pub mod ground;
 pub mod io;
 pub mod labels;

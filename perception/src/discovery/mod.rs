@@ -26,8 +26,8 @@ pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
 use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
-use crate::eval::iou::{RotatedBox, bev_intersection_area_m2};
 use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
+use crate::geom::iou::{RotatedBox, bev_intersection_area_m2};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
 
 /// The points of one sensor in one synchronized frame, already in the site frame.

@@ -10,9 +10,8 @@
 
 use std::collections::BTreeMap;
 
+use crate::geom::iou::normalized_yaw;
 use crate::labels::DetectionBox;
-
-use super::iou::normalized_yaw;
 
 /// Number of points on the interpolated recall axis.
 pub(crate) const NELEM: usize = 101;

@@ -23,7 +23,7 @@
 //! boxes, greedy one-to-one matching by the same score order, each prediction taking the
 //! unmatched GT of its sample with the highest IoU), and BEV recall per GT length bucket.
 
-pub mod iou;
+pub use crate::geom::iou;
 pub mod mot;
 
 mod devkit;
@@ -33,9 +33,8 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+use crate::geom::iou::RotatedBox;
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
-
-use iou::RotatedBox;
 
 /// Settings of the evaluation; [`Default`] is the nuScenes detection config for one class.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -27,8 +27,8 @@ use std::fmt::Write as _;
 
 use serde::{Deserialize, Serialize};
 
+use crate::geom::assign::min_cost_assignment;
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
-use crate::track::assign::min_cost_assignment;
 
 /// Settings of [`evaluate_mot`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

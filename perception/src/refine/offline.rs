@@ -5,7 +5,8 @@ use std::collections::VecDeque;
 
 use crate::boxfit::{LShapeParams, fit_l_shape};
 use crate::discovery::DiscoveredObject;
-use crate::track::{Tracklet, align_yaw, wrap_half_pi, wrap_pi};
+use crate::geom::angle::{align_yaw, wrap_half_pi, wrap_pi};
+use crate::track::Tracklet;
 
 use super::geom::{Pose2, cap_points, quantile, stride_subsample};
 use super::icp::{BevTarget, IcpParams, icp_bev_with_heights};

@@ -47,7 +47,8 @@ use std::collections::{BTreeMap, VecDeque};
 use rayon::prelude::*;
 
 use crate::discovery::DiscoveredObject;
-use crate::track::{TrackOutput, align_yaw, wrap_pi};
+use crate::geom::angle::{align_yaw, wrap_pi};
+use crate::track::TrackOutput;
 
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};

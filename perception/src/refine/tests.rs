@@ -5,7 +5,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::*;
 use crate::boxfit::FittedBox;
-use crate::eval::iou::RotatedBox;
+use crate::geom::iou::RotatedBox;
 use crate::track::{
     Detection, TrackOutput, Tracker, TrackerParams, Tracklet, TrackletEntry, wrap_half_pi, wrap_pi,
 };

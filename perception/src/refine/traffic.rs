@@ -14,7 +14,7 @@
 
 use std::collections::BTreeMap;
 
-use crate::track::wrap_pi;
+use crate::geom::angle::wrap_pi;
 
 use super::{MotionState, RefinedBox, RefinedTrack};
 

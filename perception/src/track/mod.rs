@@ -34,17 +34,18 @@
 //! ([`Tracker::finish`]); trailing coasting entries (pure extrapolation) are trimmed. Unconfirmed
 //! tracks leave no tracklet.
 
-pub mod assign;
-pub mod giou;
 pub mod kalman;
+
+pub use crate::geom::{assign, giou};
 
 use serde::{Deserialize, Serialize};
 
 use crate::boxfit::FittedBox;
 use crate::discovery::DiscoveredObject;
-use crate::eval::iou::RotatedBox;
+use crate::geom::iou::RotatedBox;
 
-pub use kalman::{MeasurementStd, ProcessNoise, align_yaw, wrap_half_pi, wrap_pi};
+pub use crate::geom::angle::{align_yaw, wrap_half_pi, wrap_pi};
+pub use kalman::{MeasurementStd, ProcessNoise};
 
 use kalman::{Kalman, Measurement, YAW};
 

@@ -6,7 +6,7 @@
 //! It lies in `[-1, 1]`: 1 for identical boxes, 0 for touching boxes that fill their hull, and it keeps
 //! falling as disjoint boxes move apart, so it can rank pairs that do not overlap at all.
 
-use crate::eval::iou::{RotatedBox, bev_intersection_area_m2, z_overlap_m};
+use super::iou::{RotatedBox, bev_intersection_area_m2, z_overlap_m};
 
 fn cross(o: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
