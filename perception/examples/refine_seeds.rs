@@ -16,8 +16,9 @@ use std::time::Instant;
 
 use rsu_perception::discovery::DiscoveryParams;
 use rsu_perception::eval::{EvalConfig, EvalResult, evaluate};
-use rsu_perception::refine::{PipelineParams, RefineParams, run_simulated};
+use rsu_perception::refine::{PipelineParams, RefineParams};
 use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
+use rsu_perception::sim_pipeline::run_simulated;
 use rsu_perception::track::TrackerParams;
 
 /// Frames per seed (10 s at 10 Hz).

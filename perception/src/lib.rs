@@ -16,6 +16,7 @@ pub mod labels;
 pub mod refine;
 pub mod render;
 pub mod sim;
+pub mod sim_pipeline;
 pub mod sync;
 pub mod track;
 pub mod transform;

@@ -7,6 +7,10 @@
 //! stopped (a sensor that died mid-bag) is then simply absent from the group. The group's stamp is
 //! the stamp of the first topic, by name, present in it (DESIGN.md's `sample_token` rule).
 //! Messages older than an already emitted group are dropped and counted as late.
+//!
+//! [`SyncFrame`] is such a group once its clouds are in the site frame: the input of discovery,
+//! here so that every producer of frames (the nodes, the simulator) can build it without
+//! depending on discovery.
 
 use std::collections::VecDeque;
 
@@ -136,6 +140,30 @@ impl<T> ApproxSync<T> {
         }
         out
     }
+}
+
+/// The points of one sensor in one synchronized frame, already in the site frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SensorCloud {
+    /// Index of the sensor in the site's sorted sensor list.
+    pub sensor: u8,
+    /// Points in the site frame, metres.
+    pub xyz_site: Vec<[f32; 3]>,
+    /// The sensor's position in the site frame (the ray origin of its points), metres; `None` when
+    /// unknown, which disables the solidity check for its points.
+    pub origin_site: Option<[f32; 3]>,
+    /// Capture time of every point relative to the frame's stamp, seconds (the sensor's stamp
+    /// offset plus the point's offset within the sweep); empty when unknown (taken as 0).
+    pub time_s: Vec<f32>,
+}
+
+/// One synchronized frame: the clouds of the sensors present (a sensor may be missing).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SyncFrame {
+    /// The frame's stamp (the first sensor topic's, by name), nanoseconds.
+    pub stamp_ns: i64,
+    /// Clouds of the sensors present.
+    pub clouds: Vec<SensorCloud>,
 }
 
 #[cfg(test)]

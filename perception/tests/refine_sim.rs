@@ -11,9 +11,10 @@ use rsu_perception::eval::mot::{MotConfig, MotResult, evaluate_mot};
 use rsu_perception::eval::{EvalConfig, EvalResult, evaluate};
 use rsu_perception::labels::DetectionFile;
 use rsu_perception::refine::{
-    PipelineParams, RefineParams, SequenceResult, labels_file, refine_offline, run_simulated,
+    PipelineParams, RefineParams, SequenceResult, labels_file, refine_offline,
 };
 use rsu_perception::sim::{DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator};
+use rsu_perception::sim_pipeline::run_simulated;
 use rsu_perception::track::TrackerParams;
 
 /// 10 s at 10 Hz.

@@ -20,6 +20,8 @@ mod solidity;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+/// The discoverer's input types, defined in [`crate::sync`] (re-exported here for the old path).
+pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
 pub use score::{ScoreInputs, score};
 pub use solidity::{LowestPointMap, SolidityParams};
@@ -29,30 +31,6 @@ use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scal
 use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
 use crate::geom::iou::{RotatedBox, bev_intersection_area_m2};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
-
-/// The points of one sensor in one synchronized frame, already in the site frame.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct SensorCloud {
-    /// Index of the sensor in the site's sorted sensor list.
-    pub sensor: u8,
-    /// Points in the site frame, metres.
-    pub xyz_site: Vec<[f32; 3]>,
-    /// The sensor's position in the site frame (the ray origin of its points), metres; `None` when
-    /// unknown, which disables the solidity check for its points.
-    pub origin_site: Option<[f32; 3]>,
-    /// Capture time of every point relative to the frame's stamp, seconds (the sensor's stamp
-    /// offset plus the point's offset within the sweep); empty when unknown (taken as 0).
-    pub time_s: Vec<f32>,
-}
-
-/// One synchronized frame: the clouds of the sensors present (a sensor may be missing).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct SyncFrame {
-    /// The frame's stamp (the first sensor topic's, by name), nanoseconds.
-    pub stamp_ns: i64,
-    /// Clouds of the sensors present.
-    pub clouds: Vec<SensorCloud>,
-}
 
 /// How objects are found in the aggregated window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

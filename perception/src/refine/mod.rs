@@ -39,7 +39,7 @@ pub use offline::refine_offline;
 pub use online::OnlineRefiner;
 pub use pipeline::{
     FrameLabels, LabelStages, Labeler, PipelineParams, SequenceResult, StageTimes, discovery_box,
-    labels_file, run_sequence, run_simulated, track_box,
+    labels_file, run_sequence, track_box,
 };
 pub use pose::{PoseFit, PoseParams, fit_fixed_size_pose};
 pub use traffic::TrafficField;

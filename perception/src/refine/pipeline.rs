@@ -6,7 +6,6 @@ use std::collections::{BTreeMap, VecDeque};
 
 use crate::discovery::{DiscoveredObject, Discoverer, DiscoveryParams, SyncFrame};
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
-use crate::sim::{Simulator, site_sync_frame};
 use crate::track::{Detection, TrackOutput, Tracker, TrackerParams, Tracklet};
 
 use super::offline::refine_tracklets;
@@ -304,32 +303,6 @@ pub fn track_box(stamp_ns: i64, o: &TrackOutput, stationary_speed_mps: f64) -> D
         track_id: Some(o.id.to_string()),
         num_pts: None,
     }
-}
-
-/// The first `frames` frames of a simulated recording run in-process through [`run_sequence`]
-/// (no bag), with the ground truth of the same frames as a labels file. The pipeline's
-/// `num_sensors` is the simulated site's, whatever `params` says.
-pub fn run_simulated(
-    sim: &mut Simulator,
-    frames: usize,
-    params: &PipelineParams,
-    clock_s: &mut dyn FnMut() -> f64,
-) -> Result<(DetectionFile, SequenceResult), RefineError> {
-    let site = sim.site();
-    let params = PipelineParams {
-        num_sensors: site.sensors.len() as u32,
-        ..params.clone()
-    };
-    let mut gt_boxes: Vec<DetectionBox> = Vec::new();
-    let mut stamps = Vec::new();
-    let sequence = (0..frames).map(|_| {
-        let f = sim.next_frame();
-        gt_boxes.extend(f.gt_boxes());
-        stamps.push(f.stamp_ns);
-        site_sync_frame(&f, &site)
-    });
-    let result = run_sequence(sequence, &params, clock_s)?;
-    Ok((labels_file(&stamps, gt_boxes), result))
 }
 
 /// Runs discovery, the tracker and online refinement frame by frame, then offline refinement of

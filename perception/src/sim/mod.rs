@@ -31,6 +31,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::cloud::Cloud;
 use crate::labels::{DetectionBox, DetectionFile};
+use crate::sync::{SensorCloud, SyncFrame};
 pub use scenario::{BUILTIN_SCENARIOS, DEFAULT_SCENARIO, Scenario, ScenarioError, VehicleClass};
 pub use sensor::{BeamPattern, LidarModel, SWEEP_PERIOD_NS};
 pub use traffic::BodyKind;
@@ -198,7 +199,7 @@ impl SimFrame {
 /// The frame's sweeps moved into the site frame with the extrinsics of `site` (sensor `i` of the
 /// frame is sensor `i` of the site; sweeps without a site sensor are skipped): the input of
 /// [`crate::discovery::Discoverer::process`], each cloud with its sensor's origin.
-pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> crate::discovery::SyncFrame {
+pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> SyncFrame {
     let clouds = frame
         .sensors
         .iter()
@@ -217,7 +218,7 @@ pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> crate::disco
                 })
                 .collect();
             let o = site_from_sensor.translation.vector;
-            crate::discovery::SensorCloud {
+            SensorCloud {
                 sensor: i as u8,
                 xyz_site,
                 origin_site: Some([o.x as f32, o.y as f32, o.z as f32]),
@@ -230,7 +231,7 @@ pub fn site_sync_frame(frame: &SimFrame, site: &SiteDescription) -> crate::disco
             }
         })
         .collect();
-    crate::discovery::SyncFrame {
+    SyncFrame {
         stamp_ns: frame.stamp_ns,
         clouds,
     }
