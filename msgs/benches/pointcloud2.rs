@@ -8,10 +8,9 @@ use std::hint::black_box;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rsu_msgs::pointcloud2::{DecodeOptions, Decoder, decode, encode_ouster};
+use rsu_msgs::pointcloud2::{Cloud, DecodeOptions, Decoder, decode, encode_ouster};
 use rsu_msgs::sensor_msgs::PointCloud2;
 use rsu_msgs::std_msgs::Header;
-use rsu_perception::cloud::Cloud;
 
 /// Seed of the synthetic frame.
 const SEED: u64 = 0x05_1064;

@@ -22,11 +22,11 @@
 //! [`encode_xyzi`] a plain 16-byte x,y,z,intensity layout, and [`encode_with_fields`] any layout
 //! the decoder accepts.
 
+mod cloud;
 mod encode;
 
+pub use cloud::{ChannelLengthError, Cloud};
 pub use encode::{EncodeError, encode_ouster, encode_with_fields, encode_xyzi, ouster_fields};
-
-use rsu_perception::cloud::Cloud;
 
 use crate::sensor_msgs::{PointCloud2, PointField};
 

@@ -1,8 +1,6 @@
 //! Encoding a [`Cloud`] back into PointCloud2 bytes.
 
-use rsu_perception::cloud::{ChannelLengthError, Cloud};
-
-use super::{CloudLayout, DecodeError, FieldSlot};
+use super::{ChannelLengthError, Cloud, CloudLayout, DecodeError, FieldSlot};
 use crate::sensor_msgs::{PointCloud2, PointField};
 use crate::std_msgs::Header;
 

@@ -30,11 +30,12 @@ use rsu_bag::{BagWriter, ChunkCompression, WriterOptions, qos_profiles_yaml};
 use rsu_msgs::RosMsg;
 use rsu_msgs::builtin_interfaces::Time;
 use rsu_msgs::geometry_msgs::{Quaternion, Transform, TransformStamped, Vector3};
-use rsu_msgs::pointcloud2::encode_ouster;
+use rsu_msgs::pointcloud2::{self, encode_ouster};
 use rsu_msgs::schema::ros2msg_definition;
 use rsu_msgs::sensor_msgs::PointCloud2;
 use rsu_msgs::std_msgs::Header;
 use rsu_msgs::tf2_msgs::TFMessage;
+use rsu_perception::cloud::Cloud;
 use rsu_perception::labels::DetectionFile;
 use rsu_perception::sim::{
     DEFAULT_SCENARIO, DEFAULT_SEED, SWEEP_PERIOD_NS, Scenario, SimFrame, Simulator,
@@ -102,6 +103,23 @@ struct Encoded {
     labels: Vec<(usize, Vec<u8>)>,
 }
 
+/// The simulator's cloud as the codec's cloud: the same four channels, moved, not copied
+/// (`rsu_msgs` and `rsu_perception` do not depend on each other, so each has its own cloud type).
+fn wire_cloud(cloud: Cloud) -> pointcloud2::Cloud {
+    let Cloud {
+        xyz,
+        intensity,
+        ring,
+        time_offset_ns,
+    } = cloud;
+    pointcloud2::Cloud {
+        xyz,
+        intensity,
+        ring,
+        time_offset_ns,
+    }
+}
+
 /// Encodes one frame: organised Ouster-layout PointCloud2 per sensor (and its labels).
 fn encode_frame(
     frame: &SimFrame,
@@ -113,6 +131,7 @@ fn encode_frame(
     let mut labels = Vec::new();
     for (i, sf) in frame.sensors.iter().enumerate() {
         let (organised, index) = sf.organized();
+        let organised = wire_cloud(organised);
         let header = Header {
             stamp: Time::from_nanos(sf.stamp_ns),
             frame_id: frame_ids[i].clone(),
