@@ -46,10 +46,15 @@ pub enum LzfError {
     },
 }
 
+/// The most output one input byte can produce: a 3-byte back-reference expands to 264 bytes,
+/// literals never expand. A block of `n` bytes decodes to at most `n * MAX_EXPANSION` bytes.
+pub const MAX_EXPANSION: usize = 88;
+
 /// Decompresses one LZF block that must expand to exactly `expected_len` bytes.
 pub fn decompress(input: &[u8], expected_len: usize) -> Result<Vec<u8>, LzfError> {
-    // One 3-byte back-reference expands to at most 264 bytes: bound the allocation by the input.
-    let mut out: Vec<u8> = Vec::with_capacity(expected_len.min(input.len().saturating_mul(88)));
+    // Bound the allocation by what the input can expand to, whatever the caller declared.
+    let mut out: Vec<u8> =
+        Vec::with_capacity(expected_len.min(input.len().saturating_mul(MAX_EXPANSION)));
     let mut i = 0;
     while i < input.len() {
         let at = i;

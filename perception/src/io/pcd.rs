@@ -15,6 +15,12 @@
 //! `ring`, time offset from `t` / `time` / `offset_time` (integer types are ns, float types seconds).
 //! Every other scalar field is returned in [`PcdCloud::extra`]. Points with a non-finite coordinate
 //! (organised PCL clouds pad with NaN) are dropped and counted; all-zero points are kept.
+//!
+//! Sizes: a header can claim anything, so every size derived from it (SIZE x COUNT per field, the
+//! record, WIDTH x HEIGHT, POINTS x record, the two sizes of a `binary_compressed` block) is computed
+//! with checked arithmetic and compared with the bytes actually present before anything is
+//! allocated. Memory use is bounded by a small multiple of the input size (for `binary_compressed`,
+//! of what the block can expand to: at most [`lzf::MAX_EXPANSION`] times its size).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -95,9 +101,20 @@ pub struct PcdHeader {
 }
 
 impl PcdHeader {
-    /// Bytes of one binary record: sum of `size * count`.
-    pub fn record_bytes(&self) -> usize {
-        self.fields.iter().map(|f| f.size_bytes * f.count).sum()
+    /// Bytes of one binary record: sum of `size * count`; `None` when that overflows.
+    pub fn record_bytes(&self) -> Option<usize> {
+        self.fields.iter().try_fold(0_usize, |sum, f| {
+            f.size_bytes
+                .checked_mul(f.count)
+                .and_then(|b| sum.checked_add(b))
+        })
+    }
+
+    /// Values of one point: sum of `count`; `None` when that overflows.
+    pub fn values_per_point(&self) -> Option<usize> {
+        self.fields
+            .iter()
+            .try_fold(0_usize, |sum, f| sum.checked_add(f.count))
     }
 }
 
@@ -180,6 +197,75 @@ pub enum PcdError {
     /// The compressed block is malformed.
     #[error("PCD binary_compressed block: {0}")]
     Lzf(#[from] LzfError),
+    /// WIDTH x HEIGHT (the point count when POINTS is absent) overflows.
+    #[error("PCD header: WIDTH {width} x HEIGHT {height} overflows")]
+    PointCountOverflow {
+        /// WIDTH.
+        width: usize,
+        /// HEIGHT.
+        height: usize,
+    },
+    /// A field's SIZE x COUNT, or one point's total (bytes or values), overflows.
+    #[error(
+        "PCD header: field `{field}` with SIZE {size} x COUNT {count} overflows one point's record"
+    )]
+    RecordOverflow {
+        /// The field at which the size overflowed.
+        field: String,
+        /// Its SIZE.
+        size: usize,
+        /// Its COUNT.
+        count: usize,
+    },
+    /// One field of one point needs more bytes than the whole data holds.
+    #[error(
+        "PCD header: field `{field}` (SIZE {size} x COUNT {count}) needs more than the {available} bytes of {encoding} data for one point"
+    )]
+    FieldExceedsData {
+        /// Field name.
+        field: String,
+        /// Its SIZE.
+        size: usize,
+        /// Its COUNT.
+        count: usize,
+        /// Bytes of data present (uncompressed size for `binary_compressed`).
+        available: usize,
+        /// DATA keyword.
+        encoding: &'static str,
+    },
+    /// POINTS x record bytes overflows.
+    #[error("PCD header: POINTS {points} x {record_bytes}-byte record overflows")]
+    DataSizeOverflow {
+        /// POINTS.
+        points: usize,
+        /// Bytes per point.
+        record_bytes: usize,
+    },
+    /// The ascii data is too short to hold POINTS points of the declared values, even at one
+    /// byte per value.
+    #[error(
+        "PCD ascii data is {actual} bytes, too short for POINTS {points} of {values_per_point} values each"
+    )]
+    AsciiTooShort {
+        /// POINTS.
+        points: usize,
+        /// Values per point (sum of COUNT).
+        values_per_point: usize,
+        /// Bytes present.
+        actual: usize,
+    },
+    /// The `binary_compressed` sizes are impossible for LZF.
+    #[error(
+        "PCD binary_compressed header: {uncompressed} uncompressed bytes cannot come from {compressed} compressed bytes (LZF expands at most {max_expansion}x)"
+    )]
+    CompressedSizeImpossible {
+        /// Declared compressed size.
+        compressed: usize,
+        /// Declared uncompressed size.
+        uncompressed: usize,
+        /// [`lzf::MAX_EXPANSION`].
+        max_expansion: usize,
+    },
 }
 
 /// Reads and decodes a PCD file.
@@ -359,15 +445,77 @@ fn finish_header(raw: RawHeader, encoding: PcdEncoding) -> Result<PcdHeader, Pcd
         (None, Some(p)) => p,
         (None, None) => return Err(PcdError::MissingKey { key: "WIDTH" }),
     };
-    Ok(PcdHeader {
+    let points = match raw.points {
+        Some(p) => p,
+        None => width
+            .checked_mul(height)
+            .ok_or(PcdError::PointCountOverflow { width, height })?,
+    };
+    let header = PcdHeader {
         version: raw.version,
         fields,
         width,
         height,
         viewpoint: raw.viewpoint.unwrap_or([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
-        points: raw.points.unwrap_or(width * height),
+        points,
         encoding,
-    })
+    };
+    // Every later index into a row of values relies on this sum fitting.
+    if header.values_per_point().is_none() {
+        return Err(record_overflow(&header.fields, |sum, f| {
+            sum.checked_add(f.count)
+        }));
+    }
+    Ok(header)
+}
+
+/// The error naming the first field at which `step` (an accumulation over fields) overflows.
+fn record_overflow(
+    fields: &[PcdField],
+    step: impl Fn(usize, &PcdField) -> Option<usize>,
+) -> PcdError {
+    let mut sum = 0_usize;
+    let culprit = fields.iter().find(|f| match step(sum, f) {
+        Some(next) => {
+            sum = next;
+            false
+        }
+        None => true,
+    });
+    let (field, size, count) = culprit.map_or((String::new(), 0, 0), |f| {
+        (f.name.clone(), f.size_bytes, f.count)
+    });
+    PcdError::RecordOverflow { field, size, count }
+}
+
+/// Bytes of one binary record, each field checked against the `available` bytes first (a field
+/// larger than the whole data names itself rather than making the record overflow).
+fn checked_record_bytes(
+    fields: &[PcdField],
+    available: usize,
+    encoding: PcdEncoding,
+) -> Result<usize, PcdError> {
+    let mut record = 0_usize;
+    for f in fields {
+        let field_bytes = f.size_bytes.checked_mul(f.count);
+        if field_bytes.is_none_or(|b| b > available) {
+            return Err(PcdError::FieldExceedsData {
+                field: f.name.clone(),
+                size: f.size_bytes,
+                count: f.count,
+                available,
+                encoding: encoding.as_str(),
+            });
+        }
+        record = field_bytes
+            .and_then(|b| record.checked_add(b))
+            .ok_or_else(|| PcdError::RecordOverflow {
+                field: f.name.clone(),
+                size: f.size_bytes,
+                count: f.count,
+            })?;
+    }
+    Ok(record)
 }
 
 /// Where each channel comes from: index of the field's first element in the flat value row.
@@ -516,143 +664,233 @@ fn read_elem(b: &[u8], kind: PcdType) -> f64 {
 }
 
 /// Parses a PCD file held in memory.
+///
+/// Steps: parse the header; check every size it implies against the data present; only then
+/// allocate and decode (ascii line by line, binary record by record, binary_compressed field by
+/// field after decompression).
 pub fn parse_pcd(bytes: &[u8]) -> Result<PcdCloud, PcdError> {
     let (header, data_start, data_line) = parse_header(bytes)?;
     let map = ChannelMap::new(&header.fields)?;
-    let n = header.points;
-    let data = &bytes[data_start..];
-    // Capacity hint bounded by the data actually present (a header can claim any POINTS).
-    let mut b = Builder::new(map, n.min(data.len()));
-    // Per flat value: (field index, element byte offset within a record).
-    let mut elems: Vec<(usize, usize)> = Vec::new();
-    let mut off = 0;
-    for (i, f) in header.fields.iter().enumerate() {
+    let data = bytes.get(data_start..).unwrap_or_default();
+    match header.encoding {
+        PcdEncoding::Ascii => parse_ascii(header, map, data, data_line),
+        PcdEncoding::Binary => parse_binary(header, map, data),
+        PcdEncoding::BinaryCompressed => parse_compressed(header, map, data),
+    }
+}
+
+/// Per flat value of a point: (field index, byte offset of the element within a binary record).
+///
+/// Called only once the values per point are known to be bounded by the data. Offsets saturate:
+/// binary records were checked to fit, and ascii (which does not trust SIZE) never reads them.
+fn element_table(fields: &[PcdField]) -> Vec<(usize, usize)> {
+    let mut elems = Vec::new();
+    let mut off = 0_usize;
+    for (i, f) in fields.iter().enumerate() {
         for _ in 0..f.count {
             elems.push((i, off));
-            off += f.size_bytes;
+            off = off.saturating_add(f.size_bytes);
         }
     }
-    let record = header.record_bytes();
-    let too_big = || PcdError::Header {
-        line: data_line - 1,
-        msg: format!("POINTS {n} x {record} bytes overflows"),
+    elems
+}
+
+fn parse_ascii(
+    header: PcdHeader,
+    map: ChannelMap,
+    data: &[u8],
+    data_line: usize,
+) -> Result<PcdCloud, PcdError> {
+    let n = header.points;
+    // Checked in `finish_header`.
+    let values = header.values_per_point().unwrap_or(usize::MAX);
+    // Each value takes at least one byte: bound the row and the point count by the data.
+    if n > 0 {
+        if let Some(f) = header.fields.iter().find(|f| f.count > data.len()) {
+            return Err(PcdError::FieldExceedsData {
+                field: f.name.clone(),
+                size: f.size_bytes,
+                count: f.count,
+                available: data.len(),
+                encoding: PcdEncoding::Ascii.as_str(),
+            });
+        }
+        if n.checked_mul(values).is_none_or(|b| b > data.len()) {
+            return Err(PcdError::AsciiTooShort {
+                points: n,
+                values_per_point: values,
+                actual: data.len(),
+            });
+        }
+    }
+    let text = String::from_utf8_lossy(data);
+    let mut b = Builder::new(map, n);
+    let elems = if n > 0 {
+        element_table(&header.fields)
+    } else {
+        Vec::new()
     };
-    let expected = n.checked_mul(record).ok_or_else(too_big)?;
-    match header.encoding {
-        PcdEncoding::Ascii => {
-            let text = String::from_utf8_lossy(data);
-            let mut row = vec![0.0_f64; elems.len()];
-            let mut seen = 0;
-            for (k, line) in text.lines().enumerate() {
-                let line_no = data_line + k;
-                let line = line.trim();
-                if line.is_empty() {
-                    continue;
-                }
-                if seen == n {
-                    return Err(PcdError::Data {
-                        line: line_no,
-                        msg: format!("more than POINTS = {n} points"),
-                    });
-                }
-                let mut toks = line.split_ascii_whitespace();
-                for (j, slot) in row.iter_mut().enumerate() {
-                    let t = toks.next().ok_or_else(|| PcdError::Data {
-                        line: line_no,
-                        msg: format!("{} values, expected {}", j, elems.len()),
-                    })?;
-                    *slot = t.parse().map_err(|_| PcdError::Data {
-                        line: line_no,
-                        msg: format!(
-                            "cannot parse `{t}` for field `{}`",
-                            header.fields[elems[j].0].name
-                        ),
-                    })?;
-                }
-                if toks.next().is_some() {
-                    return Err(PcdError::Data {
-                        line: line_no,
-                        msg: format!("more than {} values", elems.len()),
-                    });
-                }
-                b.push(|j| row[j]);
-                seen += 1;
-            }
-            if seen != n {
-                return Err(PcdError::Data {
-                    line: data_line + text.lines().count(),
-                    msg: format!("{seen} points, POINTS says {n}"),
-                });
-            }
+    let mut row = vec![0.0_f64; elems.len()];
+    let mut seen = 0;
+    for (k, line) in text.lines().enumerate() {
+        let line_no = data_line + k;
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
         }
-        PcdEncoding::Binary => {
-            if data.len() != expected {
-                return Err(PcdError::DataLength {
-                    encoding: "binary",
-                    expected,
-                    actual: data.len(),
-                });
-            }
-            let kinds: Vec<(usize, usize, PcdType)> = elems
-                .iter()
-                .map(|&(i, o)| (o, header.fields[i].size_bytes, header.fields[i].kind))
-                .collect();
-            for rec in data.chunks_exact(record.max(1)).take(n) {
-                b.push(|j| {
-                    let (o, s, k) = kinds[j];
-                    read_elem(&rec[o..o + s], k)
-                });
-            }
+        if seen == n {
+            return Err(PcdError::Data {
+                line: line_no,
+                msg: format!("more than POINTS = {n} points"),
+            });
         }
-        PcdEncoding::BinaryCompressed => {
-            let word = |o: usize| -> Result<usize, PcdError> {
-                let w = data.get(o..o + 4).ok_or(PcdError::DataLength {
-                    encoding: "binary_compressed",
-                    expected: 8,
-                    actual: data.len(),
-                })?;
-                Ok(u32::from_le_bytes([w[0], w[1], w[2], w[3]]) as usize)
-            };
-            let compressed = word(0)?;
-            let uncompressed = word(4)?;
-            if uncompressed != expected {
-                return Err(PcdError::DataLength {
-                    encoding: "binary_compressed",
-                    expected,
-                    actual: uncompressed,
-                });
-            }
-            let block =
-                data.get(8..8_usize.saturating_add(compressed))
-                    .ok_or(PcdError::DataLength {
-                        encoding: "binary_compressed",
-                        expected: 8 + compressed,
-                        actual: data.len(),
-                    })?;
-            let raw = lzf::decompress(block, uncompressed)?;
-            // Structure of arrays: field by field, each `n * size * count` bytes.
-            let mut field_start = Vec::with_capacity(header.fields.len());
-            let mut o = 0;
-            for f in &header.fields {
-                field_start.push(o);
-                o += n * f.size_bytes * f.count;
-            }
-            let mut elem_index = Vec::with_capacity(elems.len());
-            for (i, f) in header.fields.iter().enumerate() {
-                for c in 0..f.count {
-                    elem_index.push((i, c));
-                }
-            }
-            for p in 0..n {
-                b.push(|j| {
-                    let (i, c) = elem_index[j];
-                    let f = &header.fields[i];
-                    let s = f.size_bytes;
-                    let at = field_start[i] + (p * f.count + c) * s;
-                    read_elem(&raw[at..at + s], f.kind)
-                });
-            }
+        let mut toks = line.split_ascii_whitespace();
+        for (j, slot) in row.iter_mut().enumerate() {
+            let t = toks.next().ok_or_else(|| PcdError::Data {
+                line: line_no,
+                msg: format!("{} values, expected {}", j, elems.len()),
+            })?;
+            *slot = t.parse().map_err(|_| PcdError::Data {
+                line: line_no,
+                msg: format!(
+                    "cannot parse `{t}` for field `{}`",
+                    header.fields[elems[j].0].name
+                ),
+            })?;
         }
+        if toks.next().is_some() {
+            return Err(PcdError::Data {
+                line: line_no,
+                msg: format!("more than {} values", elems.len()),
+            });
+        }
+        b.push(|j| row[j]);
+        seen += 1;
+    }
+    if seen != n {
+        return Err(PcdError::Data {
+            line: data_line + text.lines().count(),
+            msg: format!("{seen} points, POINTS says {n}"),
+        });
+    }
+    Ok(b.finish(header))
+}
+
+/// Bytes of one record of a binary header with `available` bytes of (uncompressed) data: with
+/// POINTS 0 the record only has to fit in `usize`, otherwise every field must fit in the data.
+fn record_bytes_for(header: &PcdHeader, available: usize) -> Result<usize, PcdError> {
+    if header.points == 0 {
+        header.record_bytes().ok_or_else(|| {
+            record_overflow(&header.fields, |sum, f| {
+                f.size_bytes
+                    .checked_mul(f.count)
+                    .and_then(|b| sum.checked_add(b))
+            })
+        })
+    } else {
+        checked_record_bytes(&header.fields, available, header.encoding)
+    }
+}
+
+/// Bytes of `n` records of `record` bytes, or the error naming both.
+fn total_bytes(n: usize, record: usize) -> Result<usize, PcdError> {
+    n.checked_mul(record).ok_or(PcdError::DataSizeOverflow {
+        points: n,
+        record_bytes: record,
+    })
+}
+
+fn parse_binary(header: PcdHeader, map: ChannelMap, data: &[u8]) -> Result<PcdCloud, PcdError> {
+    let n = header.points;
+    let record = record_bytes_for(&header, data.len())?;
+    let expected = total_bytes(n, record)?;
+    if data.len() != expected {
+        return Err(PcdError::DataLength {
+            encoding: "binary",
+            expected,
+            actual: data.len(),
+        });
+    }
+    let mut b = Builder::new(map, n);
+    if n == 0 {
+        return Ok(b.finish(header));
+    }
+    // n >= 1 and every element is >= 1 byte, so the table is no longer than one record.
+    let kinds: Vec<(usize, usize, PcdType)> = element_table(&header.fields)
+        .into_iter()
+        .map(|(i, o)| (o, header.fields[i].size_bytes, header.fields[i].kind))
+        .collect();
+    for rec in data.chunks_exact(record.max(1)) {
+        b.push(|j| {
+            let (o, s, k) = kinds[j];
+            read_elem(&rec[o..o + s], k)
+        });
+    }
+    Ok(b.finish(header))
+}
+
+fn parse_compressed(header: PcdHeader, map: ChannelMap, data: &[u8]) -> Result<PcdCloud, PcdError> {
+    let n = header.points;
+    let word = |o: usize| -> Result<usize, PcdError> {
+        let w = data.get(o..o + 4).ok_or(PcdError::DataLength {
+            encoding: "binary_compressed",
+            expected: 8,
+            actual: data.len(),
+        })?;
+        Ok(u32::from_le_bytes([w[0], w[1], w[2], w[3]]) as usize)
+    };
+    let compressed = word(0)?;
+    let uncompressed = word(4)?;
+    let block = data
+        .get(8..8_usize.saturating_add(compressed))
+        .ok_or(PcdError::DataLength {
+            encoding: "binary_compressed",
+            expected: 8_usize.saturating_add(compressed),
+            actual: data.len(),
+        })?;
+    if uncompressed > compressed.saturating_mul(lzf::MAX_EXPANSION) {
+        return Err(PcdError::CompressedSizeImpossible {
+            compressed,
+            uncompressed,
+            max_expansion: lzf::MAX_EXPANSION,
+        });
+    }
+    let record = record_bytes_for(&header, uncompressed)?;
+    let expected = total_bytes(n, record)?;
+    if uncompressed != expected {
+        return Err(PcdError::DataLength {
+            encoding: "binary_compressed",
+            expected,
+            actual: uncompressed,
+        });
+    }
+    let raw = lzf::decompress(block, uncompressed)?;
+    let mut b = Builder::new(map, n);
+    if n == 0 {
+        return Ok(b.finish(header));
+    }
+    // Structure of arrays: field by field, each `n * size * count` bytes (all within `expected`).
+    let mut field_start = Vec::with_capacity(header.fields.len());
+    let mut o = 0;
+    for f in &header.fields {
+        field_start.push(o);
+        o += n * f.size_bytes * f.count;
+    }
+    // n >= 1 and every element is >= 1 byte, so the table is no longer than one record.
+    let elem_index: Vec<(usize, usize)> = header
+        .fields
+        .iter()
+        .enumerate()
+        .flat_map(|(i, f)| (0..f.count).map(move |c| (i, c)))
+        .collect();
+    for p in 0..n {
+        b.push(|j| {
+            let (i, c) = elem_index[j];
+            let f = &header.fields[i];
+            let s = f.size_bytes;
+            let at = field_start[i] + (p * f.count + c) * s;
+            read_elem(&raw[at..at + s], f.kind)
+        });
     }
     Ok(b.finish(header))
 }
@@ -756,7 +994,7 @@ mod tests {
         }
         let pcd = parse_pcd(&f).expect("parse");
         assert_eq!(pcd.header.encoding, PcdEncoding::Binary);
-        assert_eq!(pcd.header.record_bytes(), 22);
+        assert_eq!(pcd.header.record_bytes(), Some(22));
         check_points(&pcd);
     }
 
@@ -882,6 +1120,156 @@ mod tests {
         let pcd = parse_pcd(text.as_bytes()).expect("parse");
         assert_eq!(pcd.cloud.xyz, vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]);
         assert!(pcd.cloud.intensity.is_empty());
+    }
+
+    /// A header whose `pad` field has COUNT `count`, then `data`.
+    fn huge_count_file(count: &str, points: &str, data: &str, payload: &[u8]) -> Vec<u8> {
+        let mut f = format!(
+            "VERSION .7\nFIELDS x y z pad\nSIZE 4 4 4 1\nTYPE F F F U\nCOUNT 1 1 1 {count}\n\
+             WIDTH {points}\nHEIGHT 1\nPOINTS {points}\nDATA {data}\n"
+        )
+        .into_bytes();
+        f.extend_from_slice(payload);
+        f
+    }
+
+    #[test]
+    fn huge_count_is_rejected_naming_the_field_before_allocating() {
+        // The issue's 166-byte file: COUNT 98 million made the reader build a 786 MB element table.
+        for data in ["binary", "ascii"] {
+            let f = huge_count_file("98000000", "1", data, &[0; 16]);
+            let e = parse_pcd(&f).expect_err("must fail");
+            assert!(
+                matches!(e, PcdError::FieldExceedsData { ref field, count: 98_000_000, available: 16, .. } if field == "pad"),
+                "{data}: {e}"
+            );
+            assert!(e.to_string().contains("`pad`") && e.to_string().contains("98000000"));
+        }
+    }
+
+    #[test]
+    fn huge_count_with_zero_points_is_an_empty_cloud_without_allocating() {
+        for data in ["binary", "ascii"] {
+            let pcd = parse_pcd(&huge_count_file("98000000000", "0", data, &[])).expect(data);
+            assert!(pcd.cloud.is_empty());
+        }
+    }
+
+    #[test]
+    fn ascii_with_a_size_no_binary_record_could_have_still_parses() {
+        // Found by io_fuzz: ascii does not trust SIZE, so a huge one must not overflow anything.
+        let text = format!(
+            "FIELDS x y z\nSIZE {} 4 4\nTYPE F F F\nWIDTH 1\nDATA ascii\n1 2 3\n",
+            usize::MAX - 1
+        );
+        let pcd = parse_pcd(text.as_bytes()).expect("parse");
+        assert_eq!(pcd.cloud.xyz, vec![[1.0, 2.0, 3.0]]);
+    }
+
+    #[test]
+    fn size_times_count_overflow_is_an_error_naming_the_field() {
+        let count = (usize::MAX / 2).to_string();
+        let f = huge_count_file(&count, "1", "binary", &[0; 16]);
+        assert!(matches!(
+            parse_pcd(&f),
+            Err(PcdError::FieldExceedsData { ref field, .. }) if field == "pad"
+        ));
+        // Values per point overflow (ascii does not trust SIZE, but COUNT still adds up).
+        let f = huge_count_file(&usize::MAX.to_string(), "0", "ascii", &[]);
+        let e = parse_pcd(&f).expect_err("must fail");
+        assert!(
+            matches!(e, PcdError::RecordOverflow { ref field, count, .. } if field == "pad" && count == usize::MAX),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn width_times_height_overflow_is_an_error_not_zero_points() {
+        let text = "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 4294967296\nHEIGHT 4294967296\nDATA binary\n";
+        let e = parse_pcd(text.as_bytes()).expect_err("must fail");
+        assert!(
+            matches!(
+                e,
+                PcdError::PointCountOverflow {
+                    width: 4_294_967_296,
+                    height: 4_294_967_296
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn points_times_record_overflow_is_an_error_naming_both() {
+        let mut f = header(
+            &[("x", 4, 'F', 1), ("y", 4, 'F', 1), ("z", 4, 'F', 1)],
+            usize::MAX / 4,
+            "binary",
+        );
+        f.extend_from_slice(&[0; 12]);
+        let e = parse_pcd(&f).expect_err("must fail");
+        assert!(
+            matches!(e, PcdError::DataSizeOverflow { points, record_bytes: 12 } if points == usize::MAX / 4),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn ascii_points_beyond_what_the_data_can_hold_are_rejected_up_front() {
+        let text = ASCII.replace("POINTS 3", "POINTS 1000000000000000");
+        let e = parse_pcd(text.as_bytes()).expect_err("must fail");
+        assert!(
+            matches!(
+                e,
+                PcdError::AsciiTooShort {
+                    points: 1_000_000_000_000_000,
+                    values_per_point: 9,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn compressed_size_no_lzf_block_can_reach_is_rejected_before_decompressing() {
+        let mut f = header(
+            &[("x", 4, 'F', 1), ("y", 4, 'F', 1), ("z", 4, 'F', 1)],
+            100_000_000,
+            "binary_compressed",
+        );
+        f.extend_from_slice(&2_u32.to_le_bytes());
+        f.extend_from_slice(&1_200_000_000_u32.to_le_bytes());
+        f.extend_from_slice(&[0x00, 0x00]);
+        let e = parse_pcd(&f).expect_err("must fail");
+        assert!(
+            matches!(
+                e,
+                PcdError::CompressedSizeImpossible {
+                    compressed: 2,
+                    uncompressed: 1_200_000_000,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn all_non_finite_cloud_is_empty_with_every_point_counted() {
+        let mut f = header(
+            &[("x", 4, 'F', 1), ("y", 4, 'F', 1), ("z", 4, 'F', 1)],
+            4,
+            "binary",
+        );
+        for _ in 0..4 {
+            for v in [f32::NAN, 1.0, f32::INFINITY] {
+                f.extend_from_slice(&v.to_le_bytes());
+            }
+        }
+        let pcd = parse_pcd(&f).expect("parse");
+        assert!(pcd.cloud.is_empty());
+        assert_eq!((pcd.header.points, pcd.dropped_non_finite), (4, 4));
     }
 
     #[test]
