@@ -80,6 +80,21 @@ pub enum LabelsError {
         /// The cause.
         source: std::io::Error,
     },
+    /// The file has a bare `NaN`, `Infinity` or `-Infinity` (Python's `json.dumps` writes them;
+    /// JSON has no such numbers and serde_json's own message does not say so).
+    #[error(
+        "{literal} is not valid JSON at line {line} column {column} of {path} (JSON numbers must be finite)"
+    )]
+    NonFiniteLiteral {
+        /// The file.
+        path: String,
+        /// `NaN`, `Infinity` or `-Infinity`, as written.
+        literal: &'static str,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column, in characters.
+        column: usize,
+    },
     /// The file is not a valid detection-results JSON.
     #[error("{path}: not a nuScenes detection-results file: {source}")]
     Json {
@@ -102,9 +117,22 @@ impl DetectionFile {
             path: path.display().to_string(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|source| LabelsError::Json {
-            path: path.display().to_string(),
-            source,
+        serde_json::from_str(&text).map_err(|source| {
+            let path = path.display().to_string();
+            // Name a non-finite literal when serde_json stopped at or after it.
+            match find_non_finite_literal(&text) {
+                Some((literal, line, column))
+                    if (line, column) <= (source.line(), source.column()) =>
+                {
+                    LabelsError::NonFiniteLiteral {
+                        path,
+                        literal,
+                        line,
+                        column,
+                    }
+                }
+                _ => LabelsError::Json { path, source },
+            }
         })
     }
 
@@ -122,6 +150,42 @@ impl DetectionFile {
         std::fs::write(&tmp, text).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
     }
+}
+
+/// Non-finite literals some JSON writers emit, longest first (`-Infinity` before `Infinity`).
+const NON_FINITE_LITERALS: [&str; 4] = ["-Infinity", "+Infinity", "Infinity", "NaN"];
+
+/// The first bare `NaN` / `Infinity` / `-Infinity` outside a string, with its 1-based line and
+/// column (in characters).
+fn find_non_finite_literal(text: &str) -> Option<(&'static str, usize, usize)> {
+    let (mut line, mut column) = (1, 0);
+    let (mut in_string, mut escaped) = (false, false);
+    for (at, c) in text.char_indices() {
+        if c == '\n' {
+            line += 1;
+            column = 0;
+            continue;
+        }
+        column += 1;
+        if in_string {
+            match (escaped, c) {
+                (true, _) => escaped = false,
+                (false, '\\') => escaped = true,
+                (false, '"') => in_string = false,
+                _ => {}
+            }
+            continue;
+        }
+        if c == '"' {
+            in_string = true;
+        } else if let Some(lit) = NON_FINITE_LITERALS
+            .iter()
+            .find(|lit| text[at..].starts_with(**lit))
+        {
+            return Some((*lit, line, column));
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -145,6 +209,52 @@ mod tests {
             };
             assert!((b.yaw() - yaw).abs() < 1e-12);
         }
+    }
+
+    fn read_text(name: &str, text: &str) -> Result<DetectionFile, LabelsError> {
+        let dir = std::env::temp_dir().join(format!("rsu_labels_{name}_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(format!("{name}.json"));
+        std::fs::write(&path, text).unwrap();
+        let r = DetectionFile::read(&path);
+        std::fs::remove_dir_all(&dir).unwrap();
+        r
+    }
+
+    #[test]
+    fn nan_and_infinity_are_named_with_line_column_and_file() {
+        for (lit, text) in [
+            (
+                "NaN",
+                "{\"results\": {\"1\": [\n  {\"sample_token\": \"1\", \"translation\": [NaN, 0, 0]}]}}",
+            ),
+            (
+                "-Infinity",
+                "{\"results\": {\"1\": [\n  {\"sample_token\": \"1\", \"translation\": [-Infinity, 0, 0]}]}}",
+            ),
+            (
+                "Infinity",
+                "{\"results\": {\"1\": [\n  {\"sample_token\": \"1\", \"translation\": [Infinity, 0, 0]}]}}",
+            ),
+        ] {
+            let e = read_text("nonfinite", text).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.starts_with(&format!("{lit} is not valid JSON at line 2 column 41 of "))
+                    && msg.contains("nonfinite.json"),
+                "{msg}"
+            );
+        }
+    }
+
+    #[test]
+    fn nan_inside_a_string_is_not_mistaken_for_a_number() {
+        // The error is serde_json's own (a missing field), not a NaN message.
+        let text = r#"{"results": {"1": [{"sample_token": "NaN \" Infinity", "translation": [0, 0, 0]}]}}"#;
+        let e = read_text("nanstring", text).unwrap_err();
+        assert!(matches!(e, LabelsError::Json { .. }), "{e}");
+        assert_eq!(find_non_finite_literal(text), None);
+        assert_eq!(find_non_finite_literal("[1,\n NaN]"), Some(("NaN", 2, 2)));
     }
 
     #[test]
