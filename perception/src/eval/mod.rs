@@ -19,6 +19,12 @@
 //! not use numpy's unstable argsort). Predictions in samples without GT are false positives
 //! (what the devkit's `accumulate` does; its `DetectionEval` would refuse such files).
 //!
+//! Sample tokens: a box is matched against the GT of its own `sample_token`. Boxes listed under
+//! a key other than their `sample_token`, and predictions for samples the GT does not have, are
+//! scored as the devkit scores them (false positives, or matched under their own token) but never
+//! silently: [`audit_tokens`] counts them, [`EvalResult`] carries the counts (`n_*_token_mismatch`,
+//! `n_pred_*_not_in_gt`) and [`table`] prints them.
+//!
 //! Beyond the devkit: recall and precision at BEV IoU 0.3 and recall at 3D IoU 0.3 (rotated
 //! boxes, greedy one-to-one matching by the same score order, each prediction taking the
 //! unmatched GT of its sample with the highest IoU), and BEV recall per GT length bucket.
@@ -148,6 +154,132 @@ pub struct EvalResult {
     /// TP errors on moving GT only (plain means, see [`MovingErrors`]).
     #[serde(default)]
     pub moving: MovingErrors,
+    /// GT boxes (any class) whose `sample_token` differs from the key they are listed under.
+    #[serde(default)]
+    pub n_gt_token_mismatch: usize,
+    /// Prediction boxes (any class) whose `sample_token` differs from the key they are listed under.
+    #[serde(default)]
+    pub n_pred_token_mismatch: usize,
+    /// Prediction samples (keys) the GT has no key for.
+    #[serde(default)]
+    pub n_pred_samples_not_in_gt: usize,
+    /// Prediction boxes (any class) whose `sample_token` the GT has no key for: false positives
+    /// whatever they contain.
+    #[serde(default)]
+    pub n_pred_boxes_not_in_gt: usize,
+}
+
+/// A sample token that makes the evaluation score boxes in a way the file probably did not mean.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TokenIssue {
+    /// A box whose `sample_token` differs from the key it is listed under.
+    #[error("{side} box {index} under sample key {key} has sample_token {sample_token}")]
+    BoxUnderOtherKey {
+        /// `gt` or `pred`.
+        side: &'static str,
+        /// The key the box is listed under.
+        key: String,
+        /// Index of the box under that key.
+        index: usize,
+        /// The box's own `sample_token`.
+        sample_token: String,
+    },
+    /// A prediction sample the GT does not have.
+    #[error("prediction sample {sample_token} is not in the ground truth")]
+    PredSampleNotInGt {
+        /// The prediction key.
+        sample_token: String,
+    },
+    /// A prediction box whose own `sample_token` the GT does not have.
+    #[error(
+        "prediction box {index} under sample key {key} has sample_token {sample_token}, which is not in the ground truth"
+    )]
+    PredBoxNotInGt {
+        /// The key the box is listed under.
+        key: String,
+        /// Index of the box under that key.
+        index: usize,
+        /// The box's own `sample_token`.
+        sample_token: String,
+    },
+}
+
+/// Counts of [`TokenIssue`]s in a GT / prediction pair, and the first one found (GT keys in sorted
+/// order, then prediction keys in sorted order, boxes in file order).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TokenAudit {
+    /// GT boxes whose `sample_token` differs from their key.
+    pub gt_token_mismatch: usize,
+    /// Prediction boxes whose `sample_token` differs from their key.
+    pub pred_token_mismatch: usize,
+    /// Prediction keys absent from the GT.
+    pub pred_samples_not_in_gt: usize,
+    /// Prediction boxes whose `sample_token` is absent from the GT.
+    pub pred_boxes_not_in_gt: usize,
+    /// The first issue, for a strict caller to report.
+    pub first: Option<TokenIssue>,
+}
+
+impl TokenAudit {
+    /// True when nothing was found.
+    pub fn is_clean(&self) -> bool {
+        self.first.is_none()
+    }
+}
+
+/// Finds boxes listed under another sample's key and predictions for samples the GT lacks.
+pub fn audit_tokens(gt: &DetectionFile, pred: &DetectionFile) -> TokenAudit {
+    let mut a = TokenAudit::default();
+    let note = |first: &mut Option<TokenIssue>, issue: TokenIssue| {
+        if first.is_none() {
+            *first = Some(issue);
+        }
+    };
+    for (key, boxes) in &gt.results {
+        for (index, b) in boxes.iter().enumerate() {
+            if b.sample_token != *key {
+                a.gt_token_mismatch += 1;
+                let issue = TokenIssue::BoxUnderOtherKey {
+                    side: "gt",
+                    key: key.clone(),
+                    index,
+                    sample_token: b.sample_token.clone(),
+                };
+                note(&mut a.first, issue);
+            }
+        }
+    }
+    for (key, boxes) in &pred.results {
+        if !gt.results.contains_key(key) {
+            a.pred_samples_not_in_gt += 1;
+            let issue = TokenIssue::PredSampleNotInGt {
+                sample_token: key.clone(),
+            };
+            note(&mut a.first, issue);
+        }
+        for (index, b) in boxes.iter().enumerate() {
+            if b.sample_token != *key {
+                a.pred_token_mismatch += 1;
+                let issue = TokenIssue::BoxUnderOtherKey {
+                    side: "pred",
+                    key: key.clone(),
+                    index,
+                    sample_token: b.sample_token.clone(),
+                };
+                note(&mut a.first, issue);
+            }
+            if !gt.results.contains_key(&b.sample_token) {
+                a.pred_boxes_not_in_gt += 1;
+                let issue = TokenIssue::PredBoxNotInGt {
+                    key: key.clone(),
+                    index,
+                    sample_token: b.sample_token.clone(),
+                };
+                note(&mut a.first, issue);
+            }
+        }
+    }
+    a
 }
 
 /// Inputs the evaluator refuses, each naming the offending box.
@@ -344,6 +476,7 @@ pub fn evaluate(
     }
     // Boxes are matched within their own sample: a box filed under another key would be lost.
     let n_gt: usize = gt_kept.values().map(Vec::len).sum();
+    let audit = audit_tokens(gt, pred);
 
     let mut ap = BTreeMap::new();
     let mut aps = Vec::with_capacity(cfg.dist_ths_m.len());
@@ -436,6 +569,10 @@ pub fn evaluate(
         n_gt,
         n_pred: preds.len(),
         moving,
+        n_gt_token_mismatch: audit.gt_token_mismatch,
+        n_pred_token_mismatch: audit.pred_token_mismatch,
+        n_pred_samples_not_in_gt: audit.pred_samples_not_in_gt,
+        n_pred_boxes_not_in_gt: audit.pred_boxes_not_in_gt,
     })
 }
 
@@ -480,6 +617,14 @@ pub fn table(r: &EvalResult) -> String {
         "  moving GT ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
         m.n_tp, m.ate_m, m.ase, m.aoe_rad
     );
+    let _ = writeln!(
+        s,
+        "  sample tokens: {} GT / {} prediction boxes under another key; {} prediction samples ({} boxes) not in GT",
+        r.n_gt_token_mismatch,
+        r.n_pred_token_mismatch,
+        r.n_pred_samples_not_in_gt,
+        r.n_pred_boxes_not_in_gt
+    );
     s
 }
 
@@ -517,6 +662,68 @@ mod tests {
             car("200", 20.0, -4.0, -2.9, 1.0),
             car("200", 30.0, 30.0, 3.1, 1.0),
         ])
+    }
+
+    #[test]
+    fn boxes_under_another_key_and_samples_missing_from_gt_are_counted() {
+        let gt = scene();
+        let mut pred = scene();
+        // A box of sample 100 filed under 200, and a sample the GT never had.
+        let moved = pred.results.get_mut("100").unwrap().remove(0);
+        pred.results.get_mut("200").unwrap().push(moved);
+        pred.results
+            .entry("300".into())
+            .or_default()
+            .push(car("300", 1.0, 1.0, 0.0, 0.5));
+        pred.results
+            .entry("300".into())
+            .or_default()
+            .push(car("400", 2.0, 1.0, 0.0, 0.5));
+        let a = audit_tokens(&gt, &pred);
+        assert_eq!(
+            (
+                a.gt_token_mismatch,
+                a.pred_token_mismatch,
+                a.pred_samples_not_in_gt,
+                a.pred_boxes_not_in_gt
+            ),
+            (0, 2, 1, 2)
+        );
+        assert_eq!(
+            a.first,
+            Some(TokenIssue::BoxUnderOtherKey {
+                side: "pred",
+                key: "200".into(),
+                index: 2,
+                sample_token: "100".into()
+            })
+        );
+        let r = evaluate(&gt, &pred, &EvalConfig::default()).unwrap();
+        assert_eq!(
+            (
+                r.n_gt_token_mismatch,
+                r.n_pred_token_mismatch,
+                r.n_pred_samples_not_in_gt,
+                r.n_pred_boxes_not_in_gt
+            ),
+            (0, 2, 1, 2)
+        );
+        let json = serde_json::to_value(&r).unwrap();
+        assert_eq!(json["n_pred_token_mismatch"], 2);
+        assert_eq!(json["n_pred_samples_not_in_gt"], 1);
+        assert!(
+            table(&r).contains("0 GT / 2 prediction boxes under another key; 1 prediction samples (2 boxes) not in GT"),
+            "{}",
+            table(&r)
+        );
+        // A clean pair reports zeros.
+        assert!(audit_tokens(&gt, &gt).is_clean());
+        assert_eq!(
+            evaluate(&gt, &gt, &EvalConfig::default())
+                .unwrap()
+                .n_pred_token_mismatch,
+            0
+        );
     }
 
     #[test]
