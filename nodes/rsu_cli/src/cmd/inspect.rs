@@ -1,12 +1,16 @@
 //! `rsu inspect FILE...`: decode validation files (PCD, KITTI/nuScenes `.bin`) and print, per file,
 //! the format, point count, fields and the xyz bounds (plus the ranges of intensity, ring and time).
+//!
+//! Points with a non-finite coordinate are dropped and counted; a file whose every point is
+//! non-finite is reported as such (an empty cloud, `all_non_finite` in `--json`), not as an
+//! ordinary empty file.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use rsu_perception::cloud::Cloud;
 use rsu_perception::io::CloudFileFormat;
-use rsu_perception::io::kitti::read_kitti_bin;
+use rsu_perception::io::kitti::read_kitti;
 use rsu_perception::io::pcd::{PcdType, read_pcd};
 use serde::Serialize;
 
@@ -16,7 +20,8 @@ pub struct Args {
     /// PCD or KITTI `.bin` files (`*.pcd.bin` is read as nuScenes, 5 columns).
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
-    /// float32 columns per point of `.bin` files, overriding the guess from the name (KITTI 4, nuScenes 5).
+    /// float32 columns per point of `.bin` files, overriding the guess from the name (KITTI 4,
+    /// nuScenes 5); at least 3, and one record must fit in the file.
     #[arg(long)]
     pub columns: Option<usize>,
     /// Print one JSON object per file (one per line) instead of text.
@@ -51,10 +56,14 @@ pub struct FileReport {
     pub path: PathBuf,
     /// `pcd (ascii)`, `pcd (binary_compressed)`, `kitti bin (4 columns)`, ...
     pub format: String,
-    /// Points decoded.
+    /// Points decoded (kept).
     pub points: usize,
+    /// Points the file holds (PCD `POINTS`, `.bin` records), kept or dropped.
+    pub points_in_file: usize,
     /// Points dropped because a coordinate was not finite.
     pub dropped_non_finite: usize,
+    /// True when the file has points and every one of them is non-finite (the cloud is empty).
+    pub all_non_finite: bool,
     /// Fields as the file declares them.
     pub fields: Vec<FieldInfo>,
     /// Per-axis bounds of the decoded points, metres; `None` when empty.
@@ -122,7 +131,7 @@ pub fn inspect_file(path: &Path, columns: Option<usize>) -> anyhow::Result<FileR
             path.display()
         ),
     };
-    let (format_name, cloud, dropped, fields) = match format {
+    let (format_name, cloud, in_file, dropped, fields) = match format {
         CloudFileFormat::Pcd => {
             let pcd = read_pcd(path).with_context(|| format!("decoding PCD {}", path.display()))?;
             let fields = pcd
@@ -145,12 +154,13 @@ pub fn inspect_file(path: &Path, columns: Option<usize>) -> anyhow::Result<FileR
             (
                 format!("pcd ({})", pcd.header.encoding.as_str()),
                 pcd.cloud,
+                pcd.header.points,
                 pcd.dropped_non_finite,
                 fields,
             )
         }
         CloudFileFormat::FloatBin { columns } => {
-            let cloud = read_kitti_bin(path, columns)
+            let bin = read_kitti(path, columns)
                 .with_context(|| format!("decoding float32 .bin {}", path.display()))?;
             let names = ["x", "y", "z", "intensity", "ring"];
             let fields = (0..columns)
@@ -167,7 +177,13 @@ pub fn inspect_file(path: &Path, columns: Option<usize>) -> anyhow::Result<FileR
             } else {
                 "kitti bin"
             };
-            (format!("{kind} ({columns} columns)"), cloud, 0, fields)
+            (
+                format!("{kind} ({columns} columns)"),
+                bin.cloud,
+                bin.records,
+                bin.dropped_non_finite,
+                fields,
+            )
         }
     };
     let (xyz_min_m, xyz_max_m) = bounds(&cloud);
@@ -175,7 +191,9 @@ pub fn inspect_file(path: &Path, columns: Option<usize>) -> anyhow::Result<FileR
         path: path.to_owned(),
         format: format_name,
         points: cloud.len(),
+        points_in_file: in_file,
         dropped_non_finite: dropped,
+        all_non_finite: in_file > 0 && dropped == in_file,
         fields,
         xyz_min_m,
         xyz_max_m,
@@ -200,10 +218,16 @@ pub fn format_text(r: &FileReport) -> String {
         r.path.display().to_string(),
         format!("  format:  {}", r.format),
         format!(
-            "  points:  {} ({} non-finite dropped)",
-            r.points, r.dropped_non_finite
+            "  points:  {} of {} ({} non-finite dropped)",
+            r.points, r.points_in_file, r.dropped_non_finite
         ),
     ];
+    if r.all_non_finite {
+        lines.push(format!(
+            "  warning: all {} points are non-finite (NaN/inf): the cloud is empty",
+            r.points_in_file
+        ));
+    }
     let fields: Vec<String> = r
         .fields
         .iter()
@@ -298,7 +322,8 @@ mod tests {
         assert_eq!(r.xyz_max_m, Some([1.0, 5.0, 3.0]));
         assert_eq!(r.ring, Some(Range { min: 0.0, max: 7.0 }));
         assert!(r.time_offset_ns.is_none());
-        assert!(format_text(&r).contains("points:  2 (1 non-finite dropped)"));
+        assert!(format_text(&r).contains("points:  2 of 3 (1 non-finite dropped)"));
+        assert!(!r.all_non_finite);
         std::fs::remove_dir_all(d).expect("cleanup");
     }
 
@@ -318,6 +343,58 @@ mod tests {
         // 40 bytes is not a whole number of 16-byte KITTI records.
         let e = inspect_file(&p, None).expect_err("partial record");
         assert!(format!("{e:#}").contains("not a multiple"), "{e:#}");
+        std::fs::remove_dir_all(d).expect("cleanup");
+    }
+
+    #[test]
+    fn zero_or_huge_columns_are_errors_naming_the_value_not_panics() {
+        let d = scratch("columns");
+        let p = d.join("000.bin");
+        std::fs::write(&p, [0_u8; 32]).expect("write");
+        for (columns, says) in [
+            (0, "at least 3 columns"),
+            (usize::MAX, "overflows"),
+            (usize::MAX / 4 + 2, "overflows"),
+            (1 << 40, "larger than the 32-byte data"),
+        ] {
+            let e = inspect_file(&p, Some(columns)).expect_err("must fail");
+            let msg = format!("{e:#}");
+            assert!(
+                msg.contains(says) && msg.contains("000.bin"),
+                "{columns}: {msg}"
+            );
+        }
+        std::fs::remove_dir_all(d).expect("cleanup");
+    }
+
+    #[test]
+    fn all_non_finite_file_is_reported_as_such() {
+        let d = scratch("nan");
+        let bin = d.join("nan.bin");
+        let vals: Vec<u8> = [f32::NAN; 8].iter().flat_map(|v| v.to_le_bytes()).collect();
+        std::fs::write(&bin, &vals).expect("write");
+        let pcd = d.join("nan.pcd");
+        std::fs::write(
+            &pcd,
+            "FIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 3\nDATA ascii\nnan nan nan\nnan 0 0\n1 inf 2\n",
+        )
+        .expect("write");
+        for (p, n) in [(&bin, 2), (&pcd, 3)] {
+            let r = inspect_file(p, None).expect("inspect");
+            assert_eq!(
+                (r.points, r.points_in_file, r.dropped_non_finite),
+                (0, n, n)
+            );
+            assert!(r.all_non_finite);
+            assert!(r.xyz_min_m.is_none());
+            let text = format_text(&r);
+            assert!(
+                text.contains(&format!("all {n} points are non-finite")),
+                "{text}"
+            );
+            let json: serde_json::Value = serde_json::to_value(&r).expect("json");
+            assert_eq!(json["all_non_finite"], true);
+        }
         std::fs::remove_dir_all(d).expect("cleanup");
     }
 
