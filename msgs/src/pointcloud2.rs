@@ -438,7 +438,8 @@ pub fn decode_with_layout(
     let width = msg.width as usize;
     let height = msg.height as usize;
     let step = layout.point_step;
-    let total = width * height;
+    // `check_geometry` bounds width * height by data.len() (point_step >= 1) unless one is 0.
+    let total = width.checked_mul(height).unwrap_or(0);
     let intensity = layout.intensity.filter(|_| options.intensity);
     let ring = layout.ring.filter(|_| options.ring);
     let time = layout.time.filter(|_| options.time);
@@ -448,6 +449,11 @@ pub fn decode_with_layout(
         total_points: total,
         ..DecodeStats::default()
     };
+    if total == 0 {
+        // No rows to walk: a zero width with a huge height (row_step 0, no data) must not loop
+        // over billions of empty rows.
+        return Ok((cloud, stats));
+    }
     let row_bytes = width * step;
     let row_step = msg.row_step as usize;
     for r in 0..height {

@@ -380,6 +380,21 @@ fn rejects_huge_row_step_times_height_without_overflow() {
 }
 
 #[test]
+fn zero_width_with_huge_height_decodes_without_walking_empty_rows() {
+    // Found by pointcloud2_fuzz: width 0, row_step 0, height u32::MAX passes the geometry checks
+    // with no data, and the decoder used to loop over 4 billion empty rows.
+    let mut msg = encode_xyzi(&Cloud::default(), Header::default()).expect("encode");
+    msg.width = 0;
+    msg.row_step = 0;
+    msg.height = u32::MAX;
+    let start = std::time::Instant::now();
+    let (cloud, stats) = decode(&msg, DecodeOptions::default()).expect("decode");
+    assert!(cloud.is_empty());
+    assert_eq!(stats.total_points, 0);
+    assert!(start.elapsed() < std::time::Duration::from_secs(1));
+}
+
+#[test]
 fn decoder_reuses_layout_and_notices_changed_fields() {
     let mut dec = Decoder::new(DecodeOptions::default());
     let a = ouster_msg(5);
