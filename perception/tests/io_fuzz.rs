@@ -307,45 +307,106 @@ fn pcd_mutation() -> impl Strategy<Value = PcdMutation> {
     ]
 }
 
-/// Applies a mutation; `None` when it does not apply to this spec (the case is skipped).
-fn mutate(spec: &PcdSpec, m: &PcdMutation) -> Option<Vec<u8>> {
+/// Applies mutations: header and data-word ones first, then byte-level ones to the rendered file.
+/// `None` when one does not apply to this spec (the case is skipped).
+fn mutate(spec: &PcdSpec, ms: &[PcdMutation]) -> Option<Vec<u8>> {
     let mut lines = header_lines(spec);
     let mut data = data_bytes(spec);
-    match m {
-        PcdMutation::HeaderValue { line, index, value } => {
-            let values = &mut lines[*line].1;
-            let i = index % values.len().max(1);
-            *values.get_mut(i)? = value.to_string();
-        }
-        PcdMutation::DropLine { line } => {
-            lines.remove(*line);
-        }
-        PcdMutation::Encoding(e) => lines[9].1 = vec![(*e).to_owned()],
-        PcdMutation::Bytes { at, count, value } => {
-            let mut f = render(&lines, &data);
-            let start = f.len() * usize::from(*at) / 1024;
-            let end = (start + count).min(f.len());
-            f[start..end].iter_mut().for_each(|b| *b = *value);
-            return Some(f);
-        }
-        PcdMutation::Truncate { keep } => {
-            let mut f = render(&lines, &data);
-            f.truncate(f.len() * usize::from(*keep) / 1024);
-            return Some(f);
-        }
-        PcdMutation::CompressedSizes {
-            compressed,
-            uncompressed,
-        } => {
-            if spec.encoding != "binary_compressed" {
-                return None;
+    for m in ms {
+        match m {
+            PcdMutation::HeaderValue { line, index, value } => {
+                let values = &mut lines.get_mut(*line)?.1;
+                let i = index % values.len().max(1);
+                *values.get_mut(i)? = value.to_string();
             }
-            // The words are u32: an edge value is taken modulo 2^32.
-            data[..4].copy_from_slice(&(*compressed as u32).to_le_bytes());
-            data[4..8].copy_from_slice(&(*uncompressed as u32).to_le_bytes());
+            PcdMutation::DropLine { line } => {
+                if *line < lines.len() {
+                    lines.remove(*line);
+                }
+            }
+            PcdMutation::Encoding(e) => {
+                let data_line = lines.iter_mut().find(|(k, _)| *k == "DATA")?;
+                data_line.1 = vec![(*e).to_owned()];
+            }
+            PcdMutation::CompressedSizes {
+                compressed,
+                uncompressed,
+            } => {
+                if spec.encoding != "binary_compressed" {
+                    return None;
+                }
+                // The words are u32: an edge value is taken modulo 2^32.
+                data[..4].copy_from_slice(&(*compressed as u32).to_le_bytes());
+                data[4..8].copy_from_slice(&(*uncompressed as u32).to_le_bytes());
+            }
+            PcdMutation::Bytes { .. } | PcdMutation::Truncate { .. } => {}
         }
     }
-    Some(render(&lines, &data))
+    let mut f = render(&lines, &data);
+    for m in ms {
+        match m {
+            PcdMutation::Bytes { at, count, value } => {
+                let start = f.len() * usize::from(*at) / 1024;
+                let end = (start + count).min(f.len());
+                f[start..end].iter_mut().for_each(|b| *b = *value);
+            }
+            PcdMutation::Truncate { keep } => f.truncate(f.len() * usize::from(*keep) / 1024),
+            _ => {}
+        }
+    }
+    Some(f)
+}
+
+/// The error variant's name (`DataLength`, ...), or `Ok`.
+fn outcome_name(file: &[u8]) -> String {
+    match parse_pcd(file) {
+        Ok(_) => "Ok".into(),
+        Err(e) => format!("{e:?}")
+            .split(|c: char| !c.is_alphanumeric())
+            .next()
+            .unwrap_or_default()
+            .to_owned(),
+    }
+}
+
+/// The near-miss strategy reaches every size check, not only the first one: run it from a fixed
+/// seed and collect which outcomes it produces.
+#[test]
+fn fuzz_pcd_near_misses_reach_every_size_check() {
+    use proptest::strategy::ValueTree;
+    use proptest::test_runner::{RngAlgorithm, TestRng, TestRunner};
+    const SEED: [u8; 32] = *b"rsu-autolabel pcd near-miss seed";
+    let mut runner = TestRunner::new_with_rng(
+        ProptestConfig::default(),
+        TestRng::from_seed(RngAlgorithm::ChaCha, &SEED),
+    );
+    let strategy = (pcd_spec(), prop::collection::vec(pcd_mutation(), 1..4));
+    let mut seen = std::collections::BTreeSet::new();
+    for _ in 0..20_000 {
+        let (spec, ms) = strategy.new_tree(&mut runner).expect("generate").current();
+        if let Some(file) = mutate(&spec, &ms) {
+            seen.insert(outcome_name(&file));
+        }
+    }
+    for expected in [
+        "Ok",
+        "Header",
+        "MissingKey",
+        "Data",
+        "DataLength",
+        "Lzf",
+        "FieldExceedsData",
+        "RecordOverflow",
+        "PointCountOverflow",
+        "DataSizeOverflow",
+        "AsciiTooShort",
+        "CompressedSizeImpossible",
+    ] {
+        assert!(
+            seen.contains(expected),
+            "{expected} never reached; saw {seen:?}"
+        );
+    }
 }
 
 /// Parses under the meter and checks the properties every outcome must have; the cloud when the
@@ -408,10 +469,13 @@ proptest! {
         prop_assert_eq!(pcd.cloud.len(), spec.values.len() - nan);
     }
 
-    /// One header value, a few bytes, the DATA keyword or the compressed sizes changed.
+    /// One to three of: a header value, a few bytes, the DATA keyword or the compressed sizes changed.
     #[test]
-    fn fuzz_pcd_near_misses_never_panic_or_overallocate(spec in pcd_spec(), m in pcd_mutation()) {
-        let Some(file) = mutate(&spec, &m) else {
+    fn fuzz_pcd_near_misses_never_panic_or_overallocate(
+        spec in pcd_spec(),
+        ms in prop::collection::vec(pcd_mutation(), 1..4),
+    ) {
+        let Some(file) = mutate(&spec, &ms) else {
             return Ok(());
         };
         check_pcd(&file)?;
@@ -469,9 +533,9 @@ proptest! {
         bad in prop::collection::vec(any::<bool>(), 40),
     ) {
         let mut bytes = Vec::new();
-        for p in 0..points {
+        for (p, &nan) in bad.iter().enumerate().take(points) {
             for c in 0..true_columns {
-                let v = if c == 0 && bad[p] { f32::NAN } else { (p * 10 + c) as f32 };
+                let v = if c == 0 && nan { f32::NAN } else { (p * 10 + c) as f32 };
                 bytes.extend_from_slice(&v.to_le_bytes());
             }
         }
