@@ -49,11 +49,6 @@ fn read_pair(gt: &Path, pred: &Path) -> anyhow::Result<(DetectionFile, Detection
 
 /// Checks sample tokens: with `strict`, the first issue is an error; otherwise each kind found is
 /// logged as a warning with its count (the counts also reach the result).
-pub fn check_tokens(gt: &Path, pred: &Path, strict: bool) -> anyhow::Result<TokenAudit> {
-    let (gt_file, pred_file) = read_pair(gt, pred)?;
-    check_loaded_tokens(&gt_file, &pred_file, gt, pred, strict)
-}
-
 fn check_loaded_tokens(
     gt_file: &DetectionFile,
     pred_file: &DetectionFile,
@@ -169,6 +164,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn check_tokens(gt: &Path, pred: &Path, strict: bool) -> anyhow::Result<TokenAudit> {
+        let (gt_file, pred_file) = read_pair(gt, pred)?;
+        check_loaded_tokens(&gt_file, &pred_file, gt, pred, strict)
+    }
     use rsu_perception::labels::{DetectionBox, VEHICLE};
 
     fn gt_file() -> DetectionFile {
