@@ -654,11 +654,13 @@ impl Decoder {
 
     /// Decodes one message, resolving the layout only when fields or point step changed.
     pub fn decode(&mut self, msg: &PointCloud2) -> Result<(Cloud, DecodeStats), DecodeError> {
-        if msg.is_bigendian {
-            return Err(DecodeError::UnsupportedBigEndian);
-        }
         let hit =
             matches!(&self.cache, Some((f, s, _)) if *s == msg.point_step && *f == msg.fields);
+        if hit && msg.is_bigendian {
+            // The cache key has no byte order; a miss is checked by `resolve`, in its order
+            // (a hit has a non-zero point_step, so both paths name the same problem).
+            return Err(DecodeError::UnsupportedBigEndian);
+        }
         if !hit {
             let layout = CloudLayout::resolve(&msg.fields, msg.point_step, msg.is_bigendian)?;
             self.cache = Some((msg.fields.clone(), msg.point_step, layout));

@@ -395,6 +395,25 @@ fn zero_width_with_huge_height_decodes_without_walking_empty_rows() {
 }
 
 #[test]
+fn cached_decoder_names_the_same_problem_as_decode() {
+    // Found by pointcloud2_fuzz: point_step 0 and big-endian gave ZeroPointStep from `decode` but
+    // UnsupportedBigEndian from `Decoder`.
+    let mut msg = encode_xyzi(&sample_cloud(3), Header::default()).expect("encode");
+    msg.point_step = 0;
+    msg.is_bigendian = true;
+    assert_eq!(
+        Decoder::default().decode(&msg),
+        decode(&msg, DecodeOptions::default())
+    );
+    // A cache hit still refuses big-endian data.
+    let mut d = Decoder::default();
+    let mut msg = encode_xyzi(&sample_cloud(3), Header::default()).expect("encode");
+    assert!(d.decode(&msg).is_ok());
+    msg.is_bigendian = true;
+    assert_eq!(d.decode(&msg), Err(DecodeError::UnsupportedBigEndian));
+}
+
+#[test]
 fn decoder_reuses_layout_and_notices_changed_fields() {
     let mut dec = Decoder::new(DecodeOptions::default());
     let a = ouster_msg(5);
