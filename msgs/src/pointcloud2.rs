@@ -438,7 +438,8 @@ pub fn decode_with_layout(
     let width = msg.width as usize;
     let height = msg.height as usize;
     let step = layout.point_step;
-    let total = width * height;
+    // `check_geometry` bounds width * height by data.len() (point_step >= 1) unless one is 0.
+    let total = width.checked_mul(height).unwrap_or(0);
     let intensity = layout.intensity.filter(|_| options.intensity);
     let ring = layout.ring.filter(|_| options.ring);
     let time = layout.time.filter(|_| options.time);
@@ -448,6 +449,11 @@ pub fn decode_with_layout(
         total_points: total,
         ..DecodeStats::default()
     };
+    if total == 0 {
+        // No rows to walk: a zero width with a huge height (row_step 0, no data) must not loop
+        // over billions of empty rows.
+        return Ok((cloud, stats));
+    }
     let row_bytes = width * step;
     let row_step = msg.row_step as usize;
     for r in 0..height {
@@ -648,11 +654,13 @@ impl Decoder {
 
     /// Decodes one message, resolving the layout only when fields or point step changed.
     pub fn decode(&mut self, msg: &PointCloud2) -> Result<(Cloud, DecodeStats), DecodeError> {
-        if msg.is_bigendian {
-            return Err(DecodeError::UnsupportedBigEndian);
-        }
         let hit =
             matches!(&self.cache, Some((f, s, _)) if *s == msg.point_step && *f == msg.fields);
+        if hit && msg.is_bigendian {
+            // The cache key has no byte order; a miss is checked by `resolve`, in its order
+            // (a hit has a non-zero point_step, so both paths name the same problem).
+            return Err(DecodeError::UnsupportedBigEndian);
+        }
         if !hit {
             let layout = CloudLayout::resolve(&msg.fields, msg.point_step, msg.is_bigendian)?;
             self.cache = Some((msg.fields.clone(), msg.point_step, layout));
