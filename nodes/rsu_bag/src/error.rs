@@ -14,6 +14,14 @@ pub enum BagError {
         #[source]
         source: std::io::Error,
     },
+    /// The file holds no records at all: zero bytes, or nothing but the MCAP magic.
+    #[error("{path} is an empty file: {reason}")]
+    EmptyFile {
+        /// The storage file.
+        path: PathBuf,
+        /// What the file holds (e.g. `0 bytes`).
+        reason: String,
+    },
     /// The file ends in the middle of a record: every message before `offset_bytes` was yielded.
     #[error("{path} is truncated: it ends inside a record at byte {offset_bytes}")]
     Truncated {

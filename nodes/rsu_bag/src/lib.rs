@@ -11,6 +11,7 @@
 //! Messages are raw CDR bytes as rosbag2 stores them, including the 4-byte encapsulation header;
 //! [`cdr_payload`] checks and strips that header for callers that decode.
 
+mod damage;
 mod error;
 mod mcap_read;
 mod metadata;
@@ -18,6 +19,7 @@ mod reader;
 mod sqlite_read;
 mod writer;
 
+pub use damage::{Damage, DamageKind, DamageReport};
 pub use error::{BagError, BagResult};
 pub use metadata::{BagMetadata, qos_profiles_yaml};
 pub use reader::{BagReader, Messages};

@@ -4,14 +4,19 @@ use std::fs::File;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use crate::mcap_read::{IndexedMessages, LinearMessages, mcap_topics, read_summary};
-use crate::sqlite_read::{Db3, Db3Messages};
+use crate::damage::{DamageLog, DamageReport};
+use crate::mcap_read::{
+    IndexedMessages, LinearMessages, MCAP_MAGIC, McapFile, mcap_topics, usable_summary,
+};
+use crate::sqlite_read::{Db3, Db3Messages, SQLITE_MAGIC};
 use crate::{BagError, BagMessage, BagMetadata, BagResult, ReadFilter, StorageKind, TopicInfo};
 
-const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
-const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
-
 /// A rosbag2 bag opened for reading.
+///
+/// Damage the reader can read past (a chunk with a bad CRC, a damaged summary, bytes that are not
+/// a record, an unreadable SQLite row) does not end iteration: it is skipped and recorded, and
+/// [`BagReader::damage`] (or [`Messages::damage`]) tells what was skipped once the messages have
+/// been read. A file cut short ends with one [`BagError::Truncated`] item.
 ///
 /// ```no_run
 /// # fn main() -> Result<(), rsu_bag::BagError> {
@@ -19,6 +24,9 @@ const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 /// for msg in bag.messages(&rsu_bag::ReadFilter::all()) {
 ///     let msg = msg?;
 ///     let _ = (msg.topic, msg.log_time_ns, msg.data);
+/// }
+/// for skipped in &bag.damage().items {
+///     tracing::warn!("{skipped}");
 /// }
 /// # Ok(()) }
 /// ```
@@ -29,11 +37,19 @@ pub struct BagReader {
     files: Vec<PathBuf>,
     metadata: Option<BagMetadata>,
     topics: Vec<TopicInfo>,
+    /// Damage found by `open` and by every message iterator of this reader (shared by clones).
+    damage: DamageLog,
 }
 
 fn sniff(path: &Path) -> BagResult<StorageKind> {
     let mut head = [0u8; 16];
     let mut file = File::open(path).map_err(|e| BagError::io(path, e))?;
+    if file.metadata().map_err(|e| BagError::io(path, e))?.len() == 0 {
+        return Err(BagError::EmptyFile {
+            path: path.to_path_buf(),
+            reason: "0 bytes".into(),
+        });
+    }
     let mut filled = 0;
     while filled < head.len() {
         match file.read(&mut head[filled..]) {
@@ -59,9 +75,14 @@ fn sniff(path: &Path) -> BagResult<StorageKind> {
     }
 }
 
-fn file_topics(path: &Path, storage: StorageKind, with_counts: bool) -> BagResult<Vec<TopicInfo>> {
+fn file_topics(
+    path: &Path,
+    storage: StorageKind,
+    with_counts: bool,
+    damage: &DamageLog,
+) -> BagResult<Vec<TopicInfo>> {
     match storage {
-        StorageKind::Mcap => mcap_topics(path),
+        StorageKind::Mcap => mcap_topics(path, damage),
         StorageKind::Sqlite3 => Db3::open(path)?.topics(with_counts),
     }
 }
@@ -70,13 +91,14 @@ impl BagReader {
     /// Opens a bag directory (with `metadata.yaml`) or a single `.mcap` / `.db3` file, and lists its
     /// topics (from metadata.yaml, else from the file: the MCAP summary or the SQLite tables).
     pub fn open(path: &Path) -> BagResult<Self> {
+        let damage = DamageLog::default();
         if path.is_dir() {
             let metadata = BagMetadata::read(path)?;
             let files = metadata.file_paths(path);
             let mut topics = metadata.topics.clone();
             // metadata.yaml carries no message definitions: take them from the first file.
             if let Some(first) = files.first() {
-                let from_file = file_topics(first, metadata.storage, false)?;
+                let from_file = file_topics(first, metadata.storage, false, &damage)?;
                 for t in &mut topics {
                     if let Some(f) = from_file.iter().find(|f| f.name == t.name) {
                         t.message_definition.clone_from(&f.message_definition);
@@ -92,16 +114,18 @@ impl BagReader {
                 files,
                 topics,
                 metadata: Some(metadata),
+                damage,
             });
         }
         let storage = sniff(path)?;
-        let topics = file_topics(path, storage, true)?;
+        let topics = file_topics(path, storage, true, &damage)?;
         Ok(Self {
             path: path.to_path_buf(),
             storage,
             files: vec![path.to_path_buf()],
             metadata: None,
             topics,
+            damage,
         })
     }
 
@@ -144,9 +168,11 @@ impl BagReader {
         }
     }
 
-    /// Streams the messages that pass `filter`, file after file. Within a file: MCAP with a summary
-    /// and SQLite in log-time order; MCAP without a summary (damaged) in file order. After the
-    /// first error the iterator ends: every message before the damage has been yielded.
+    /// Streams the messages that pass `filter`, file after file. Within a file: MCAP with an
+    /// intact summary and SQLite in log-time order; other MCAP (no summary, damaged, cut) in file
+    /// order. Damage that can be read past is skipped and recorded (see [`BagReader::damage`]); an
+    /// error item (a file cut short, an unreadable file) ends that file, and reading goes on with
+    /// the bag's next file: every message before the error has been yielded.
     pub fn messages(&self, filter: &ReadFilter) -> Messages {
         Messages {
             storage: self.storage,
@@ -154,8 +180,16 @@ impl BagReader {
             next_file: 0,
             filter: filter.clone(),
             current: None,
-            failed: false,
+            damage: self.damage.clone(),
         }
+    }
+
+    /// What was skipped so far as damaged, by [`BagReader::open`] and by every message iterator
+    /// of this reader (and its clones), each region once. Read it after iterating: an empty
+    /// report means every message of the files read was yielded; [`DamageReport::loses_messages`]
+    /// tells a partial result.
+    pub fn damage(&self) -> DamageReport {
+        self.damage.report()
     }
 }
 
@@ -184,7 +218,7 @@ pub struct Messages {
     next_file: usize,
     filter: ReadFilter,
     current: Option<FileMessages>,
-    failed: bool,
+    damage: DamageLog,
 }
 
 impl std::fmt::Debug for Messages {
@@ -193,29 +227,35 @@ impl std::fmt::Debug for Messages {
             .field("files", &self.files)
             .field("next_file", &self.next_file)
             .field("filter", &self.filter)
-            .field("failed", &self.failed)
             .finish_non_exhaustive()
     }
 }
 
 impl Messages {
+    /// What the reader skipped as damaged so far (the same shared log as [`BagReader::damage`]).
+    pub fn damage(&self) -> DamageReport {
+        self.damage.report()
+    }
+
     fn open_file(&self, path: &Path) -> BagResult<FileMessages> {
         match self.storage {
             StorageKind::Sqlite3 => Ok(FileMessages::Db3(Box::new(Db3Messages::open(
                 path,
                 &self.filter,
+                self.damage.clone(),
             )?))),
             StorageKind::Mcap => {
-                if let Some(summary) = read_summary(path)?
-                    && let Some(indexed) =
-                        IndexedMessages::open(path, &summary, self.filter.clone())?
-                {
-                    return Ok(FileMessages::Indexed(Box::new(indexed)));
-                }
-                Ok(FileMessages::Linear(Box::new(LinearMessages::open(
-                    path,
-                    self.filter.clone(),
-                )?)))
+                let mut file = McapFile::open(path)?;
+                let filter = self.filter.clone();
+                let damage = self.damage.clone();
+                Ok(match usable_summary(&mut file, &damage)? {
+                    Some(summary) => FileMessages::Indexed(Box::new(IndexedMessages::new(
+                        file, &summary, filter, damage,
+                    ))),
+                    None => {
+                        FileMessages::Linear(Box::new(LinearMessages::new(file, filter, damage)))
+                    }
+                })
             }
         }
     }
@@ -225,12 +265,13 @@ impl Iterator for Messages {
     type Item = BagResult<BagMessage>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        while !self.failed {
+        loop {
             if let Some(current) = &mut self.current {
                 match current.next() {
                     Some(Ok(m)) => return Some(Ok(m)),
                     Some(Err(e)) => {
-                        self.failed = true;
+                        // The error ends this file; the bag's next file is still read.
+                        self.current = None;
                         return Some(Err(e));
                     }
                     None => self.current = None,
@@ -240,12 +281,8 @@ impl Iterator for Messages {
             self.next_file += 1;
             match self.open_file(&path) {
                 Ok(m) => self.current = Some(m),
-                Err(e) => {
-                    self.failed = true;
-                    return Some(Err(e));
-                }
+                Err(e) => return Some(Err(e)),
             }
         }
-        None
     }
 }

@@ -19,7 +19,11 @@ use std::path::{Path, PathBuf};
 
 use rusqlite::{Connection, OpenFlags};
 
+use crate::damage::{Damage, DamageKind, DamageLog};
 use crate::{BagError, BagMessage, BagResult, MessageDefinition, ReadFilter, TopicInfo};
+
+/// The first 16 bytes of every SQLite 3 database.
+pub(crate) const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 
 /// Rows per batch at most.
 const BATCH_ROWS: usize = 1024;
@@ -39,8 +43,23 @@ fn db3_extent(path: &Path) -> BagResult<Db3Extent> {
     let bytes_needed = 100;
     let mut file = std::fs::File::open(path).map_err(|e| BagError::io(path, e))?;
     let file_len = file.metadata().map_err(|e| BagError::io(path, e))?.len();
+    if file_len == 0 {
+        return Err(BagError::EmptyFile {
+            path: path.to_path_buf(),
+            reason: "0 bytes".into(),
+        });
+    }
     let mut header = [0u8; 100];
-    if file_len < bytes_needed || std::io::Read::read_exact(&mut file, &mut header).is_err() {
+    let head_len = usize::try_from(file_len.min(bytes_needed)).unwrap_or(0);
+    std::io::Read::read_exact(&mut file, &mut header[..head_len])
+        .map_err(|e| BagError::io(path, e))?;
+    if !header[..head_len].starts_with(&SQLITE_MAGIC[..head_len.min(SQLITE_MAGIC.len())]) {
+        return Err(BagError::NotARosbag2Db {
+            path: path.to_path_buf(),
+            reason: "not an SQLite 3 database (no `SQLite format 3` header)".into(),
+        });
+    }
+    if file_len < bytes_needed {
         return Err(BagError::Truncated {
             path: path.to_path_buf(),
             offset_bytes: file_len,
@@ -321,10 +340,22 @@ pub(crate) struct Db3Messages {
     batch: VecDeque<BagMessage>,
     pending_error: Option<BagError>,
     exhausted: bool,
+    damage: DamageLog,
+}
+
+/// SQLite's name of a value's storage class.
+fn type_name(v: rusqlite::types::ValueRef<'_>) -> &'static str {
+    match v {
+        rusqlite::types::ValueRef::Null => "NULL",
+        rusqlite::types::ValueRef::Integer(_) => "an integer",
+        rusqlite::types::ValueRef::Real(_) => "a real",
+        rusqlite::types::ValueRef::Text(_) => "text",
+        rusqlite::types::ValueRef::Blob(_) => "a blob",
+    }
 }
 
 impl Db3Messages {
-    pub(crate) fn open(path: &Path, filter: &ReadFilter) -> BagResult<Self> {
+    pub(crate) fn open(path: &Path, filter: &ReadFilter, damage: DamageLog) -> BagResult<Self> {
         let db = Db3::open(path)?;
         let topics = db.topic_names()?;
         let mut sql = String::from(
@@ -354,7 +385,19 @@ impl Db3Messages {
             batch: VecDeque::new(),
             pending_error: None,
             exhausted: false,
+            damage,
         })
+    }
+
+    fn row_damage(&self, row_id: i64, messages_lost: Option<u64>, reason: String) {
+        self.damage.record(Damage {
+            path: self.db.path.clone(),
+            kind: DamageKind::RowSkipped,
+            offset_bytes: row_id.unsigned_abs(),
+            length_bytes: 0,
+            messages_lost,
+            reason,
+        });
     }
 
     /// Reads the next batch; rows read before an error are kept and the error is held back until
@@ -365,12 +408,60 @@ impl Db3Messages {
             let mut rows = stmt.query(rusqlite::params![self.last_key.0, self.last_key.1])?;
             let (mut n, mut bytes) = (0usize, 0usize);
             while let Some(row) = rows.next()? {
+                // `id` is the INTEGER PRIMARY KEY (the rowid), always an integer.
                 let id: i64 = row.get(0)?;
-                let topic_id: i64 = row.get(1)?;
-                let timestamp: i64 = row.get(2)?;
-                let data: Vec<u8> = row.get(3)?;
+                let rusqlite::types::ValueRef::Integer(timestamp) = row.get_ref(2)? else {
+                    // Rows sort by timestamp, integers first: every row from here on has a
+                    // non-integer timestamp and no key to page by.
+                    let remaining = self
+                        .db
+                        .conn
+                        .query_row(
+                            "SELECT COUNT(*) FROM messages WHERE typeof(timestamp) != 'integer'",
+                            [],
+                            |r| r.get::<_, i64>(0),
+                        )
+                        .ok()
+                        .map(i64::unsigned_abs);
+                    self.row_damage(
+                        id,
+                        remaining,
+                        format!(
+                            "row id {id} has {} as its timestamp; it and every later row with a non-integer timestamp were not read",
+                            type_name(row.get_ref(2)?)
+                        ),
+                    );
+                    return Ok(0);
+                };
                 self.last_key = (timestamp, id);
                 n += 1;
+                let topic_id = match row.get_ref(1)? {
+                    rusqlite::types::ValueRef::Integer(t) => t,
+                    other => {
+                        self.row_damage(
+                            id,
+                            Some(1),
+                            format!("row id {id} has {} as its topic id", type_name(other)),
+                        );
+                        continue;
+                    }
+                };
+                let data: Vec<u8> = match row.get_ref(3)? {
+                    rusqlite::types::ValueRef::Blob(b) | rusqlite::types::ValueRef::Text(b) => {
+                        b.to_vec()
+                    }
+                    other => {
+                        self.row_damage(
+                            id,
+                            Some(1),
+                            format!(
+                                "row id {id} (timestamp {timestamp}) has {} as its data, not a blob",
+                                type_name(other)
+                            ),
+                        );
+                        continue;
+                    }
+                };
                 bytes += data.len();
                 let (topic, type_name) = self.topics.get(&topic_id).cloned().unwrap_or_default();
                 self.batch.push_back(BagMessage {
@@ -434,7 +525,7 @@ mod tests {
         drop(conn);
         let db = Db3::open(&path).expect("open");
         assert_eq!(db.schema_version, 1);
-        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all())
+        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all(), DamageLog::default())
             .expect("open")
             .collect::<Result<_, _>>()
             .expect("read");
@@ -473,7 +564,7 @@ mod tests {
         }
         tx.commit().expect("commit");
         drop(conn);
-        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all())
+        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all(), DamageLog::default())
             .expect("open")
             .collect::<Result<_, _>>()
             .expect("read");

@@ -1,5 +1,6 @@
 //! Damaged files: a file cut at any byte yields every complete message before the cut, then one clear
-//! error naming the file and the offset; a flipped byte is reported, never a panic.
+//! error naming the file and the offset (a zero-byte file: "empty file"); a flipped byte is skipped
+//! and reported, never a panic. tests/fault_injection.rs has the damage cases one by one.
 
 use std::path::{Path, PathBuf};
 
@@ -91,6 +92,7 @@ fn check_uncompressed_mcap_cut_everywhere(original: &Path, step: usize) {
                 );
             }
             Some(BagError::CorruptMcap { .. }) if cut < 8 => {} // not even the magic
+            Some(BagError::EmptyFile { .. }) if cut == 0 => {}
             other => panic!("cut at {cut}: expected Truncated, got {other:?}"),
         }
         cut += step;
@@ -167,7 +169,7 @@ fn compressed_mcap_cut_anywhere_yields_a_prefix_then_an_error() {
                 matches!(
                     err,
                     BagError::Truncated { .. } | BagError::CorruptMcap { .. }
-                ),
+                ) || (cut == 0 && matches!(err, BagError::EmptyFile { .. })),
                 "{name} cut at {cut}: {err:?}"
             );
             assert!(
@@ -184,7 +186,7 @@ fn compressed_mcap_cut_anywhere_yields_a_prefix_then_an_error() {
 }
 
 #[test]
-fn flipped_byte_in_a_chunk_is_reported_as_corruption() {
+fn flipped_byte_in_a_chunk_skips_that_chunk_and_is_reported() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let file = write_generated(&tmp.path().join("crc"), ChunkCompression::None);
     let mut bytes = std::fs::read(&file).expect("read");
@@ -194,13 +196,29 @@ fn flipped_byte_in_a_chunk_is_reported_as_corruption() {
     let target = ends[60] - 10;
     bytes[target] ^= 0x5a;
     std::fs::write(&file, &bytes).expect("write");
-    let (msgs, err) = read_file(&file);
+    let reader = BagReader::open(&file).expect("open");
+    let msgs: Vec<BagMessage> = reader
+        .messages(&ReadFilter::all())
+        .collect::<Result<_, _>>()
+        .expect("damage inside a chunk is not an error item");
+    let survivors = keys(&msgs);
     assert!(
-        msgs.len() < 61,
+        !survivors.contains(&keys(&all[60..61])[0]),
         "the damaged message is not yielded as good"
     );
-    assert_eq!(keys(&msgs), keys(&all[..msgs.len()]));
-    assert!(matches!(err, Some(BagError::CorruptMcap { .. })), "{err:?}");
+    assert!(survivors.len() < all.len() && survivors.len() > 60);
+    let expected: Vec<_> = keys(&all)
+        .into_iter()
+        .filter(|k| survivors.contains(k))
+        .collect();
+    assert_eq!(survivors, expected, "the others, in order");
+    let report = reader.damage();
+    assert_eq!(report.items.len(), 1, "{report:?}");
+    assert_eq!(report.items[0].kind, rsu_bag::DamageKind::ChunkSkipped);
+    assert_eq!(
+        report.known_messages_lost(),
+        (all.len() - msgs.len()) as u64
+    );
 }
 
 #[test]
@@ -227,6 +245,7 @@ fn truncated_db3_yields_a_prefix_then_a_clear_error() {
                     assert_eq!(path, cut_path);
                     assert_eq!(offset_bytes, cut as u64);
                 }
+                Some(BagError::EmptyFile { path, .. }) if cut == 0 => assert_eq!(path, cut_path),
                 other => panic!("{name} cut at {cut}: expected Truncated, got {other:?}"),
             }
             readable.push(msgs.len());
@@ -273,7 +292,7 @@ fn flipping_any_byte_of_a_crc_less_rosbags_mcap_never_panics() {
 }
 
 #[test]
-fn flipped_byte_in_a_zstd_chunk_is_reported_as_corruption() {
+fn flipped_byte_in_a_zstd_chunk_skips_that_chunk_and_is_reported() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let file = write_generated(&tmp.path().join("zcrc"), ChunkCompression::Zstd);
     let (all, _) = read_file(&file);
@@ -282,12 +301,20 @@ fn flipped_byte_in_a_zstd_chunk_is_reported_as_corruption() {
     let at = bytes.len() / 3;
     bytes[at] ^= 0x10;
     std::fs::write(&file, &bytes).expect("write");
-    let (msgs, err) = read_file(&file);
+    let reader = BagReader::open(&file).expect("open");
+    let msgs: Vec<BagMessage> = reader
+        .messages(&ReadFilter::all())
+        .collect::<Result<_, _>>()
+        .expect("damage inside a chunk is not an error item");
     assert!(msgs.len() < all.len());
+    let survivors = keys(&msgs);
+    let expected: Vec<_> = keys(&all)
+        .into_iter()
+        .filter(|k| survivors.contains(k))
+        .collect();
+    assert_eq!(survivors, expected, "every other chunk, in order");
     assert_eq!(
-        keys(&msgs),
-        keys(&all[..msgs.len()]),
-        "the chunks before the damage"
+        reader.damage().known_messages_lost(),
+        (all.len() - msgs.len()) as u64
     );
-    assert!(matches!(err, Some(BagError::CorruptMcap { .. })), "{err:?}");
 }
