@@ -929,6 +929,16 @@ impl LinearScan {
         if opcode == op::CHUNK {
             len = self.repair_chunk_length(pos, len, available)?;
         }
+        if self.in_summary && self.file.complete && (len > available || !known_opcode(opcode)) {
+            // Nothing after DataEnd carries messages, and a damaged summary was recorded (or is
+            // beyond what a reader needs): stop here rather than report its bytes again.
+            tracing::debug!(
+                offset = pos,
+                "damaged record in the summary section, scan ends"
+            );
+            self.finish();
+            return Ok(());
+        }
         if !known_opcode(opcode) {
             let next = self.find_next_record(pos + 1)?;
             self.skip_to(
@@ -983,7 +993,16 @@ impl LinearScan {
                 );
                 return Ok(());
             }
-            op::DATA_END => self.in_summary = true,
+            // A DataEnd record body is its 4-byte CRC; anything else is a damaged opcode.
+            op::DATA_END if len == 4 => self.in_summary = true,
+            op::DATA_END => {
+                self.skip_to(
+                    next,
+                    pos,
+                    format!("DataEnd record at byte {pos} of {len} bytes (4 expected)"),
+                );
+                return Ok(());
+            }
             _ if self.in_summary => {}
             op::SCHEMA | op::CHANNEL | op::MESSAGE => {
                 let mut body = std::mem::take(&mut self.body);

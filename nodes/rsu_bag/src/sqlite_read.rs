@@ -281,7 +281,9 @@ impl Db3 {
                 .map_err(sq)?;
             if let Ok(mut rows) = stmt.query([]) {
                 while let Ok(Some(row)) = rows.next() {
-                    let Ok(id) = row.get::<_, i64>(0) else { break };
+                    let Ok(id) = row.get::<_, i64>(0) else {
+                        continue;
+                    };
                     *counts.entry(id).or_insert(0) += 1;
                 }
             }
@@ -289,7 +291,9 @@ impl Db3 {
         } else if with_counts {
             let mut stmt = self
                 .conn
-                .prepare("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id")
+                .prepare(
+                    "SELECT topic_id, COUNT(*) FROM messages WHERE typeof(topic_id) = 'integer' GROUP BY topic_id",
+                )
                 .map_err(sq)?;
             stmt.query_map([], |r| {
                 Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?.unsigned_abs()))
