@@ -359,6 +359,9 @@ fn flipped_bit_in_first_chunk_index_entry_without_summary_crc_reads_every_messag
     );
 }
 
+/// A change made to a record length.
+type LengthEdit = fn(u64) -> u64;
+
 /// Overwrites the record length of `chunk`.
 fn set_record_length(bytes: &mut [u8], chunk: Rec, len: u64) {
     bytes[chunk.start + 1..chunk.start + 9].copy_from_slice(&len.to_le_bytes());
@@ -366,7 +369,7 @@ fn set_record_length(bytes: &mut [u8], chunk: Rec, len: u64) {
 
 #[test]
 fn corrupted_chunk_length_is_repaired_from_the_chunk_header_and_named() {
-    let corruptions: [(&str, fn(u64) -> u64); 3] = [
+    let corruptions: [(&str, LengthEdit); 3] = [
         ("high bit", |n| n | (1 << 40)),
         ("too short", |n| n - 100),
         ("too long", |n| n + 7),
