@@ -21,9 +21,11 @@ pub enum DamageKind {
     /// Bytes that do not form a record (a damaged record length or opcode) were skipped up to the
     /// next plausible record.
     BytesSkipped,
-    /// A chunk record's length disagreed with its own header; the header's size was confirmed by
-    /// the record that follows and used. Loses no message.
-    RecordLengthRepaired,
+    /// A chunk record's framing was damaged and repaired from the chunk's own header, confirmed
+    /// by the record that follows: a record length that disagrees with the header, or an opcode
+    /// that is not "chunk" on a record holding a consistent chunk header (then read as a chunk,
+    /// its CRC checking the records). Loses no message.
+    RecordRepaired,
     /// One message record could not be used (it names a channel no record declared).
     MessageSkipped,
     /// The file ends inside a record; everything before was read.
@@ -36,7 +38,7 @@ impl DamageKind {
     /// Whether this kind of damage may cost messages (everything except an ignored summary and a
     /// repaired record length).
     pub fn loses_messages(self) -> bool {
-        !matches!(self, Self::SummaryIgnored | Self::RecordLengthRepaired)
+        !matches!(self, Self::SummaryIgnored | Self::RecordRepaired)
     }
 
     /// A short name for reports (`chunk skipped`, ...).
@@ -45,7 +47,7 @@ impl DamageKind {
             Self::SummaryIgnored => "summary ignored",
             Self::ChunkSkipped => "chunk skipped",
             Self::BytesSkipped => "bytes skipped",
-            Self::RecordLengthRepaired => "record length repaired",
+            Self::RecordRepaired => "record repaired",
             Self::MessageSkipped => "message skipped",
             Self::Truncated => "truncated",
             Self::RowSkipped => "row skipped",

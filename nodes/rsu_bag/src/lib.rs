@@ -14,6 +14,7 @@
 mod damage;
 mod error;
 mod mcap_read;
+mod mcap_records;
 mod metadata;
 mod reader;
 mod sqlite_read;

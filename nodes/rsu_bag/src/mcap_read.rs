@@ -21,11 +21,10 @@ use std::fs::File;
 use std::io::{ErrorKind, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 
-use mcap::Summary;
-use mcap::records::{ChunkIndex, Record, op};
-use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+use mcap::records::op;
 
 use crate::damage::{Damage, DamageKind, DamageLog};
+use crate::mcap_records::{ChannelRecord, ChunkIndex, SchemaRecord, Statistics, SummaryIndex};
 use crate::{BagError, BagMessage, BagResult, MessageDefinition, ReadFilter, TopicInfo};
 
 /// The magic at both ends of an MCAP file.
@@ -308,7 +307,7 @@ pub(crate) enum Item {
         encoding: String,
         data: Vec<u8>,
     },
-    Channel(mcap::records::Channel),
+    Channel(ChannelRecord),
     Message {
         channel_id: u16,
         log_time: u64,
@@ -336,18 +335,17 @@ fn parse_item(opcode: u8, body: &[u8]) -> Result<Item, String> {
             _ => Err(format!("message record of {} bytes", body.len())),
         };
     }
-    match mcap::parse_record(opcode, body) {
-        Ok(Record::Schema { header, data }) => Ok(Item::Schema {
-            id: header.id,
-            name: header.name,
-            encoding: header.encoding,
-            data: data.into_owned(),
+    match opcode {
+        op::SCHEMA => SchemaRecord::parse(body).map(|s| Item::Schema {
+            id: s.id,
+            name: s.name,
+            encoding: s.encoding,
+            data: s.data,
         }),
-        Ok(Record::Channel(c)) => Ok(Item::Channel(c)),
-        Ok(_) => Err(format!(
-            "record opcode {opcode:#04x} is not a schema or channel"
+        op::CHANNEL => ChannelRecord::parse(body).map(Item::Channel),
+        _ => Err(format!(
+            "record opcode {opcode:#04x} is not a schema, channel or message"
         )),
-        Err(e) => Err(format!("malformed record (opcode {opcode:#04x}): {e}")),
     }
 }
 
@@ -415,7 +413,7 @@ fn crc_of_range(file: &mut McapFile, from: u64, to: u64) -> BagResult<u32> {
 /// What the summary of a file can do.
 pub(crate) enum SummaryState {
     /// Intact and indexing every message: drives an indexed read.
-    Usable(Box<Summary>),
+    Usable(Box<SummaryIndex>),
     /// No summary, or one that does not index every message (an unchunked file): read linearly.
     Absent,
     /// Damaged: read linearly, and say so.
@@ -466,7 +464,7 @@ pub(crate) fn load_summary(file: &mut McapFile) -> BagResult<SummaryState> {
             );
         }
     }
-    let summary = match parse_summary(file, footer_at - summary_start)? {
+    let summary = match parse_summary(file, summary_start, footer_at)? {
         Ok(Some(s)) => s,
         Ok(None) => return Ok(SummaryState::Absent),
         Err(reason) => return unusable(summary_start, reason),
@@ -480,46 +478,75 @@ pub(crate) fn load_summary(file: &mut McapFile) -> BagResult<SummaryState> {
     }
 }
 
-/// The summary, parsed by mcap's summary reader with records no longer than the section.
+/// Parses the summary section `[summary_start, footer_at)` record by record (every record and
+/// field bounded by the section). `Ok(None)` for a section without schemas, channels or indexes.
 fn parse_summary(
     file: &mut McapFile,
-    section_len: u64,
-) -> BagResult<Result<Option<Summary>, String>> {
-    let limit = usize_of(section_len.max(1024));
-    let mut reader = SummaryReader::new_with_options(
-        SummaryReaderOptions::default()
-            .with_file_size(file.len)
-            .with_record_length_limit(limit),
-    );
-    while let Some(event) = reader.next_event() {
-        match event {
-            Err(e) => return Ok(Err(format!("summary unreadable: {e}"))),
-            Ok(SummaryReadEvent::ReadRequest(n)) => {
-                let buf = reader.insert(n);
-                let got = loop {
-                    match file.file.read(buf) {
-                        Err(e) if e.kind() == ErrorKind::Interrupted => {}
-                        Err(e) => return Err(BagError::io(&file.path, e)),
-                        Ok(got) => break got,
-                    }
-                };
-                reader.notify_read(got);
-            }
-            Ok(SummaryReadEvent::SeekRequest(to)) => {
-                let pos = file
-                    .file
-                    .seek(to)
-                    .map_err(|e| BagError::io(&file.path, e))?;
-                reader.notify_seeked(pos);
-            }
+    summary_start: u64,
+    footer_at: u64,
+) -> BagResult<Result<Option<SummaryIndex>, String>> {
+    let mut section = Vec::new();
+    file.read_vec_at(summary_start, footer_at - summary_start, &mut section)?;
+    let mut summary = SummaryIndex::default();
+    let mut at = 0usize;
+    let mut any = false;
+    while at < section.len() {
+        let (Some(&opcode), Some(len)) = (section.get(at), le_u64(&section, at + 1)) else {
+            return Ok(Err(format!(
+                "summary record at byte {} cut short",
+                summary_start + at as u64
+            )));
+        };
+        let body_start = at + 9;
+        let Some(body) = usize::try_from(len)
+            .ok()
+            .and_then(|n| body_start.checked_add(n))
+            .and_then(|end| section.get(body_start..end))
+        else {
+            return Ok(Err(format!(
+                "summary record (opcode {opcode:#04x}) at byte {} declares {len} bytes, past the footer",
+                summary_start + at as u64
+            )));
+        };
+        let parsed = match opcode {
+            op::SCHEMA => SchemaRecord::parse(body).map(|r| {
+                summary.schemas.entry(r.id).or_insert(r);
+            }),
+            op::CHANNEL => ChannelRecord::parse(body).map(|r| {
+                summary.channels.entry(r.id).or_insert(r);
+            }),
+            op::CHUNK_INDEX => ChunkIndex::parse(body).map(|r| summary.chunk_indexes.push(r)),
+            op::STATISTICS => Statistics::parse(body).map(|r| summary.stats = Some(r)),
+            _ => Ok(()),
+        };
+        if let Err(reason) = parsed {
+            return Ok(Err(format!(
+                "summary record at byte {}: {reason}",
+                summary_start + at as u64
+            )));
         }
+        any |= matches!(
+            opcode,
+            op::SCHEMA | op::CHANNEL | op::CHUNK_INDEX | op::STATISTICS
+        );
+        at = body_start + body.len();
     }
-    Ok(Ok(reader.finish()))
+    if let Some(missing) = summary
+        .channels
+        .values()
+        .find(|c| c.schema_id != 0 && !summary.schemas.contains_key(&c.schema_id))
+    {
+        return Ok(Err(format!(
+            "summary channel {} names schema {}, which the summary lacks",
+            missing.id, missing.schema_id
+        )));
+    }
+    Ok(Ok(any.then_some(summary)))
 }
 
 /// Whether the summary can drive an indexed read: it must index chunks and account for every message
 /// (an unchunked file has messages outside any chunk index).
-fn summary_indexes_all_messages(summary: &Summary) -> bool {
+fn summary_indexes_all_messages(summary: &SummaryIndex) -> bool {
     let indexed: u64 = summary
         .chunk_indexes
         .iter()
@@ -546,7 +573,7 @@ fn read_chunk_head(
 /// chunks or read garbage). On a mismatch returns where and what.
 fn check_chunk_indexes(
     file: &mut McapFile,
-    summary: &Summary,
+    summary: &SummaryIndex,
     summary_start: u64,
 ) -> BagResult<Result<(), (u64, String)>> {
     let mut sorted: Vec<&ChunkIndex> = summary.chunk_indexes.iter().collect();
@@ -644,6 +671,16 @@ fn check_chunk_indexes(
             .channel_message_counts
             .values()
             .try_fold(0u64, |acc, &n| acc.checked_add(n));
+        if usize::try_from(stats.chunk_count).ok() != Some(summary.chunk_indexes.len()) {
+            return Ok(Err((
+                summary_start,
+                format!(
+                    "statistics count {} chunks, the summary indexes {}",
+                    stats.chunk_count,
+                    summary.chunk_indexes.len()
+                ),
+            )));
+        }
         if per_channel != Some(stats.message_count) {
             return Ok(Err((
                 summary_start,
@@ -661,7 +698,7 @@ fn check_chunk_indexes(
 pub(crate) fn usable_summary(
     file: &mut McapFile,
     damage: &DamageLog,
-) -> BagResult<Option<Summary>> {
+) -> BagResult<Option<SummaryIndex>> {
     match load_summary(file)? {
         SummaryState::Usable(s) => Ok(Some(*s)),
         SummaryState::Absent => Ok(None),
@@ -696,7 +733,11 @@ pub(crate) fn mcap_topics(path: &Path, damage: &DamageLog) -> BagResult<Vec<Topi
             by_channel = summary
                 .channels
                 .iter()
-                .map(|(id, ch)| (*id, channel_topic(ch, counts.get(id).copied().unwrap_or(0))))
+                .map(|(id, ch)| {
+                    let schema = summary.schemas.get(&ch.schema_id);
+                    let count = counts.get(id).copied().unwrap_or(0);
+                    (*id, channel_topic(ch, schema, count))
+                })
                 .collect();
         }
         _ => {
@@ -773,14 +814,14 @@ fn definition(encoding: &str, data: &[u8]) -> MessageDefinition {
     }
 }
 
-fn channel_topic(ch: &mcap::Channel<'_>, message_count: u64) -> TopicInfo {
+fn channel_topic(
+    ch: &ChannelRecord,
+    schema: Option<&SchemaRecord>,
+    message_count: u64,
+) -> TopicInfo {
     TopicInfo {
         name: ch.topic.clone(),
-        type_name: ch
-            .schema
-            .as_ref()
-            .map(|s| s.name.clone())
-            .unwrap_or_default(),
+        type_name: schema.map(|s| s.name.clone()).unwrap_or_default(),
         serialization_format: ch.message_encoding.clone(),
         message_count,
         offered_qos_profiles: ch
@@ -789,7 +830,7 @@ fn channel_topic(ch: &mcap::Channel<'_>, message_count: u64) -> TopicInfo {
             .cloned()
             .unwrap_or_default(),
         type_description_hash: ch.metadata.get("topic_type_hash").cloned(),
-        message_definition: ch.schema.as_ref().map(|s| definition(&s.encoding, &s.data)),
+        message_definition: schema.map(|s| definition(&s.encoding, &s.data)),
     }
 }
 
@@ -923,9 +964,20 @@ impl LinearScan {
         }
         let mut prefix = [0u8; RECORD_PREFIX_BYTES as usize];
         self.file.read_at(pos, &mut prefix)?;
-        let opcode = prefix[0];
+        let mut opcode = prefix[0];
         let mut len = le_u64(&prefix, 1).unwrap_or(u64::MAX);
         let available = remaining - RECORD_PREFIX_BYTES;
+        if opcode != op::CHUNK && !self.in_summary && self.looks_like_chunk(pos, len, available)? {
+            self.damage.record(Damage {
+                messages_lost: Some(0),
+                reason: format!(
+                    "record at byte {pos} has opcode {opcode:#04x} but holds a consistent chunk header \
+                     and is followed by a record; read as a chunk (its CRC checks the records)"
+                ),
+                ..self.file.damage(DamageKind::RecordRepaired, pos, 0)
+            });
+            opcode = op::CHUNK;
+        }
         if opcode == op::CHUNK {
             len = self.repair_chunk_length(pos, len, available)?;
         }
@@ -1064,9 +1116,20 @@ impl LinearScan {
                 head.compressed_size,
                 pos + RECORD_PREFIX_BYTES + implied
             ),
-            ..self.file.damage(DamageKind::RecordLengthRepaired, pos, 0)
+            ..self.file.damage(DamageKind::RecordRepaired, pos, 0)
         });
         Ok(implied)
+    }
+
+    /// Whether the record at `pos` (body of `len` bytes) holds a chunk header consistent with its
+    /// length and is followed by a plausible record: a chunk whose opcode byte is damaged.
+    fn looks_like_chunk(&mut self, pos: u64, len: u64, available: u64) -> BagResult<bool> {
+        if len > available || len < CHUNK_FIXED_BYTES {
+            return Ok(false);
+        }
+        let consistent =
+            read_chunk_head(&mut self.file, pos, len)?.is_ok_and(|h| h.check_sizes(len).is_ok());
+        Ok(consistent && self.plausible_next(pos + RECORD_PREFIX_BYTES + len)?)
     }
 
     /// Reads, checks and parses the complete chunk record at `pos` (body of `len` bytes); a bad
@@ -1330,21 +1393,14 @@ pub(crate) struct IndexedMessages {
 impl IndexedMessages {
     pub(crate) fn new(
         file: McapFile,
-        summary: &Summary,
+        summary: &SummaryIndex,
         filter: ReadFilter,
         damage: DamageLog,
     ) -> Self {
         let channels: BTreeMap<u16, (String, String)> = summary
             .channels
             .iter()
-            .map(|(id, ch)| {
-                let type_name = ch
-                    .schema
-                    .as_ref()
-                    .map(|s| s.name.clone())
-                    .unwrap_or_default();
-                (*id, (ch.topic.clone(), type_name))
-            })
+            .map(|(id, ch)| (*id, (ch.topic.clone(), summary.type_name(ch))))
             .collect();
         let wanted: Vec<u16> = channels
             .iter()
