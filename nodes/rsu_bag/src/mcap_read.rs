@@ -278,8 +278,13 @@ fn decompress(
     partial: bool,
 ) -> Result<(), String> {
     out.clear();
+    // Reserve what the stored bytes can plausibly give, not what a (possibly damaged) size field
+    // claims; the buffer grows with the real output, which `take` caps at the declared size.
+    let plausible = (stored.len() as u64).saturating_mul(8);
     out.reserve(usize_of(
-        head.uncompressed_size.min(DECOMPRESS_RESERVE_BYTES),
+        head.uncompressed_size
+            .min(DECOMPRESS_RESERVE_BYTES)
+            .min(plausible),
     ));
     let cap = head.uncompressed_size.saturating_add(u64::from(!partial));
     let result = match head.compression.as_str() {
