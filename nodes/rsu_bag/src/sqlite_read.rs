@@ -27,6 +27,9 @@ pub(crate) const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 
 /// Rows per batch at most.
 const BATCH_ROWS: usize = 1024;
+/// Rows are read one id at a time after a damaged page only over an id range this wide at most
+/// (rosbag2 numbers rows 1, 2, ...; a wider range is itself damage, and would take minutes).
+const SALVAGE_ID_RANGE_LIMIT: i64 = 1 << 24;
 /// A batch stops early once it holds this many payload bytes.
 const BATCH_BYTES: usize = 8 * 1024 * 1024;
 
@@ -345,6 +348,27 @@ pub(crate) struct Db3Messages {
     pending_error: Option<BagError>,
     exhausted: bool,
     damage: DamageLog,
+    /// Rows yielded or recorded as skipped so far, to check against SQLite's count at the end.
+    accounted: std::cell::Cell<u64>,
+    /// Whether the count check ran.
+    count_checked: bool,
+    /// The filter, for rows read one by one after corruption.
+    filter: ReadFilter,
+    /// Set once the ordered scan hit a damaged page: the remaining rows are read by id.
+    salvage: Option<Salvage>,
+}
+
+/// Reading the rows after a damaged page one id at a time, each a separate descent of the table's
+/// b-tree, so that only the rows on unreadable pages are lost.
+struct Salvage {
+    next_id: i64,
+    max_id: i64,
+    /// Rows up to this key were yielded by the ordered scan before the damage.
+    done_key: (i64, i64),
+    /// The ids that could not be read, as a range not yet recorded.
+    bad: Option<(i64, i64)>,
+    /// What SQLite said when the ordered scan failed.
+    reason: String,
 }
 
 /// SQLite's name of a value's storage class.
@@ -390,10 +414,56 @@ impl Db3Messages {
             pending_error: None,
             exhausted: false,
             damage,
+            filter: filter.clone(),
+            salvage: None,
+            accounted: std::cell::Cell::new(0),
+            count_checked: false,
         })
     }
 
+    /// At the clean end of the rows: SQLite's count of the rows the filter selects, against the
+    /// rows read. A damaged page can hide rows from a scan without an error (a damaged rowid or
+    /// cell pointer); the difference is recorded.
+    fn check_count(&mut self) {
+        let mut sql = String::from("SELECT count(*) FROM messages WHERE 1");
+        if let Some(start) = self.filter.start_ns {
+            sql.push_str(&format!(" AND timestamp >= {start}"));
+        }
+        if let Some(end) = self.filter.end_ns {
+            sql.push_str(&format!(" AND timestamp < {end}"));
+        }
+        if let Some(wanted) = &self.filter.topics {
+            let ids: Vec<String> = self
+                .topics
+                .iter()
+                .filter(|(_, (name, _))| wanted.contains(name))
+                .map(|(id, _)| id.to_string())
+                .collect();
+            sql.push_str(&format!(" AND topic_id IN ({})", ids.join(",")));
+        }
+        let counted = self
+            .db
+            .conn
+            .query_row(&sql, [], |r| r.get::<_, i64>(0))
+            .map(i64::unsigned_abs);
+        if let Ok(counted) = counted
+            && counted > self.accounted.get()
+        {
+            self.row_damage(
+                0,
+                Some(counted - self.accounted.get()),
+                format!(
+                    "SQLite counts {counted} matching rows, {} were read or reported: the others are on damaged pages",
+                    self.accounted.get()
+                ),
+            );
+        }
+    }
+
     fn row_damage(&self, row_id: i64, messages_lost: Option<u64>, reason: String) {
+        let accounted = self.accounted.get();
+        self.accounted
+            .set(accounted.saturating_add(messages_lost.unwrap_or(0)));
         self.damage.record(Damage {
             path: self.db.path.clone(),
             kind: DamageKind::RowSkipped,
@@ -468,6 +538,7 @@ impl Db3Messages {
                 };
                 bytes += data.len();
                 let (topic, type_name) = self.topics.get(&topic_id).cloned().unwrap_or_default();
+                self.accounted.set(self.accounted.get() + 1);
                 self.batch.push_back(BagMessage {
                     topic,
                     type_name,
@@ -484,6 +555,7 @@ impl Db3Messages {
         match result {
             Ok(n) if n < BATCH_ROWS => self.exhausted = true,
             Ok(_) => {}
+            Err(e) if self.db.truncated_at.is_none() && is_corruption(&e) => self.start_salvage(&e),
             Err(e) => {
                 self.exhausted = true;
                 self.pending_error = Some(self.db.error(e));
@@ -496,12 +568,158 @@ impl Db3Messages {
     }
 }
 
+/// Whether SQLite reports a damaged database (as opposed to a missing table or a busy file).
+fn is_corruption(e: &rusqlite::Error) -> bool {
+    matches!(
+        e.sqlite_error_code(),
+        Some(rusqlite::ErrorCode::DatabaseCorrupt | rusqlite::ErrorCode::NotADatabase)
+    )
+}
+
+impl Db3Messages {
+    /// The ordered scan hit a damaged page: read the remaining rows by id, when the id range is
+    /// readable; else end with the error.
+    fn start_salvage(&mut self, e: &rusqlite::Error) {
+        let conn = &self.db.conn;
+        let range = conn
+            .query_row("SELECT min(id), max(id) FROM messages", [], |r| {
+                Ok((r.get::<_, Option<i64>>(0)?, r.get::<_, Option<i64>>(1)?))
+            })
+            .or_else(|_| {
+                // The b-tree's edges are damaged: rosbag2 numbers rows 1..=n.
+                conn.query_row("SELECT count(*) FROM messages", [], |r| r.get::<_, i64>(0))
+                    .map(|n| (Some(1), Some(n.saturating_mul(2).saturating_add(1024))))
+            });
+        match range {
+            Ok((Some(min_id), Some(max_id)))
+                if max_id.saturating_sub(min_id) <= SALVAGE_ID_RANGE_LIMIT =>
+            {
+                tracing::debug!(path = %self.db.path.display(), error = %e, "damaged page, reading the remaining rows by id");
+                self.salvage = Some(Salvage {
+                    next_id: min_id,
+                    max_id,
+                    done_key: self.last_key,
+                    bad: None,
+                    reason: e.to_string(),
+                });
+            }
+            _ => {
+                self.exhausted = true;
+                self.pending_error = Some(BagError::sqlite(
+                    &self.db.path,
+                    rusqlite::Error::SqliteFailure(
+                        rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CORRUPT),
+                        Some(e.to_string()),
+                    ),
+                ));
+            }
+        }
+    }
+
+    /// Records the pending range of unreadable ids.
+    fn flush_bad(&mut self) {
+        let Some(s) = &mut self.salvage else { return };
+        let Some((first, last)) = s.bad.take() else {
+            return;
+        };
+        let reason = format!(
+            "row ids {first}..={last} are on damaged pages ({}); the rows after them were read by id",
+            s.reason
+        );
+        self.row_damage(first, None, reason);
+    }
+
+    /// Reads up to a batch of rows by id after a damaged page.
+    fn fill_salvage(&mut self) {
+        let wanted_topics: Option<Vec<i64>> = self.filter.topics.as_ref().map(|wanted| {
+            self.topics
+                .iter()
+                .filter(|(_, (name, _))| wanted.contains(name))
+                .map(|(id, _)| *id)
+                .collect()
+        });
+        for _ in 0..BATCH_ROWS {
+            let Some(s) = &mut self.salvage else { return };
+            if s.next_id > s.max_id {
+                self.flush_bad();
+                self.exhausted = true;
+                return;
+            }
+            let id = s.next_id;
+            s.next_id = s.next_id.saturating_add(1);
+            if id == i64::MAX {
+                s.max_id = i64::MIN;
+            }
+            let done_key = s.done_key;
+            let row = self.db.conn.query_row(
+                "SELECT topic_id, timestamp, data FROM messages WHERE id = ?1",
+                [id],
+                |r| {
+                    Ok((
+                        r.get_ref(0)?.as_i64().ok(),
+                        r.get_ref(1)?.as_i64().ok(),
+                        match r.get_ref(2)? {
+                            rusqlite::types::ValueRef::Blob(b)
+                            | rusqlite::types::ValueRef::Text(b) => Some(b.to_vec()),
+                            _ => None,
+                        },
+                    ))
+                },
+            );
+            let (topic_id, timestamp, data) = match row {
+                Err(rusqlite::Error::QueryReturnedNoRows) => {
+                    self.flush_bad();
+                    continue;
+                }
+                Err(_) => {
+                    if let Some(s) = &mut self.salvage {
+                        s.bad = Some(s.bad.map_or((id, id), |(first, _)| (first, id)));
+                    }
+                    continue;
+                }
+                Ok(row) => row,
+            };
+            self.flush_bad();
+            let (Some(topic_id), Some(timestamp), Some(data)) = (topic_id, timestamp, data) else {
+                self.row_damage(id, Some(1), format!("row id {id} has a damaged column"));
+                continue;
+            };
+            let wanted = (timestamp, id) > done_key
+                && self.filter.accepts_time(timestamp)
+                && wanted_topics.as_ref().is_none_or(|w| w.contains(&topic_id));
+            if wanted {
+                let (topic, type_name) = self.topics.get(&topic_id).cloned().unwrap_or_default();
+                self.accounted.set(self.accounted.get() + 1);
+                self.batch.push_back(BagMessage {
+                    topic,
+                    type_name,
+                    log_time_ns: timestamp,
+                    publish_time_ns: None,
+                    data,
+                });
+            }
+        }
+    }
+}
+
 impl Iterator for Db3Messages {
     type Item = BagResult<BagMessage>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.batch.is_empty() && !self.exhausted {
-            self.fill();
+        while self.batch.is_empty() && !self.exhausted {
+            if self.salvage.is_some() {
+                self.fill_salvage();
+            } else {
+                self.fill();
+            }
+        }
+        if self.exhausted
+            && !self.count_checked
+            && self.pending_error.is_none()
+            && self.db.truncated_at.is_none()
+        {
+            self.count_checked = true;
+            self.check_count();
         }
         if let Some(m) = self.batch.pop_front() {
             return Some(Ok(m));

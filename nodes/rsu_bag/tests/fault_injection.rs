@@ -388,7 +388,7 @@ fn corrupted_chunk_length_is_repaired_from_the_chunk_header_and_named() {
         let report = reader.damage();
         assert_eq!(
             kinds(&report),
-            [DamageKind::SummaryIgnored, DamageKind::RecordLengthRepaired],
+            [DamageKind::SummaryIgnored, DamageKind::RecordRepaired],
             "{label}: {report:?}"
         );
         for d in &report.items {
@@ -436,7 +436,7 @@ fn corrupted_chunk_length_in_a_cut_file_is_not_reported_as_truncation_there() {
     let report = reader.damage();
     assert_eq!(
         kinds(&report),
-        [DamageKind::RecordLengthRepaired, DamageKind::Truncated],
+        [DamageKind::RecordRepaired, DamageKind::Truncated],
         "{report:?}"
     );
     assert_eq!(report.items[0].offset_bytes, middle.start as u64);
@@ -558,4 +558,49 @@ fn db3_rows_with_damaged_columns_are_skipped_and_the_others_yielded() {
     let ids: Vec<u64> = report.items.iter().map(|d| d.offset_bytes).collect();
     assert_eq!(ids, [3, 6, 8]);
     assert_eq!(report.known_messages_lost(), 3);
+}
+
+/// Byte offsets in tests/data/db3_humble/db3_humble.db3 (16 messages, 4 KiB pages) where an XOR
+/// with 0x41 damages SQLite's page structure (found by flipping every 97th byte): the first makes
+/// the ordered scan fail with "database disk image is malformed" after two rows, the second changes
+/// one cell's rowid so that a scan misses that row without any SQLite error.
+const DB3_MALFORMED_PAGE_AT: usize = 24_541;
+const DB3_HIDDEN_ROW_AT: usize = 25_220;
+
+#[test]
+fn flipped_byte_in_a_db3_page_yields_the_other_rows_and_counts_the_missing() {
+    let original =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/db3_humble/db3_humble.db3");
+    let bytes = std::fs::read(&original).expect("read");
+    let (_, all) = read_all(&original);
+    assert_eq!(all.len(), 16);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = tmp.path().join("damaged.db3");
+
+    let mut damaged = bytes.clone();
+    damaged[DB3_MALFORMED_PAGE_AT] ^= 0x41;
+    std::fs::write(&path, &damaged).expect("write");
+    let (reader, msgs) = read_all(&path);
+    assert_eq!(
+        keys(&msgs),
+        keys(&all),
+        "every row is still reachable by id"
+    );
+    assert!(!reader.damage().loses_messages(), "{:?}", reader.damage());
+
+    let mut damaged = bytes.clone();
+    damaged[DB3_HIDDEN_ROW_AT] ^= 0x41;
+    std::fs::write(&path, &damaged).expect("write");
+    let (reader, msgs) = read_all(&path);
+    assert_eq!(msgs.len(), all.len() - 1);
+    let survivors = keys(&msgs);
+    assert!(survivors.iter().all(|k| keys(&all).contains(k)));
+    let report = reader.damage();
+    assert_eq!(kinds(&report), [DamageKind::RowSkipped], "{report:?}");
+    assert_eq!(report.known_messages_lost(), 1);
+    assert!(
+        report.items[0].reason.contains("SQLite counts 16"),
+        "{}",
+        report.items[0].reason
+    );
 }
