@@ -479,7 +479,8 @@ pub(crate) fn load_summary(file: &mut McapFile) -> BagResult<SummaryState> {
     }
     match check_chunk_indexes(file, &summary, summary_start)? {
         Ok(()) => Ok(SummaryState::Usable(Box::new(summary))),
-        Err((offset_bytes, reason)) => unusable(offset_bytes, reason),
+        // The range recorded is the summary's; the reason names the chunk.
+        Err((_, reason)) => unusable(summary_start, reason),
     }
 }
 

@@ -391,9 +391,16 @@ fn corrupted_chunk_length_is_repaired_from_the_chunk_header_and_named() {
             [DamageKind::SummaryIgnored, DamageKind::RecordRepaired],
             "{label}: {report:?}"
         );
-        for d in &report.items {
-            assert_eq!(d.offset_bytes, middle.start as u64, "{label}: {d}");
-        }
+        let (summary_start, _) = summary_range(&c.bytes);
+        assert_eq!(report.items[0].offset_bytes, summary_start as u64);
+        assert!(
+            report.items[0]
+                .reason
+                .contains(&format!("chunk at byte {}", middle.start)),
+            "{label}: {}",
+            report.items[0]
+        );
+        assert_eq!(report.items[1].offset_bytes, middle.start as u64);
         assert!(
             report.items[1]
                 .reason
