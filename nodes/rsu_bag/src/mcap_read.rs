@@ -973,7 +973,11 @@ impl LinearScan {
         let mut opcode = prefix[0];
         let mut len = le_u64(&prefix, 1).unwrap_or(u64::MAX);
         let available = remaining - RECORD_PREFIX_BYTES;
-        if opcode != op::CHUNK && !self.in_summary && self.looks_like_chunk(pos, len, available)? {
+        // A chunk whose opcode byte is damaged (in an unchunked file, top-level messages are the
+        // norm: not worth an extra read each).
+        let may_be_chunk =
+            opcode != op::CHUNK && !self.in_summary && (self.chunked || opcode != op::MESSAGE);
+        if may_be_chunk && self.looks_like_chunk(pos, len, available)? {
             self.damage.record(Damage {
                 messages_lost: Some(0),
                 reason: format!(
