@@ -11,13 +11,16 @@
 //! Messages are raw CDR bytes as rosbag2 stores them, including the 4-byte encapsulation header;
 //! [`cdr_payload`] checks and strips that header for callers that decode.
 
+mod damage;
 mod error;
 mod mcap_read;
+mod mcap_records;
 mod metadata;
 mod reader;
 mod sqlite_read;
 mod writer;
 
+pub use damage::{Damage, DamageKind, DamageReport};
 pub use error::{BagError, BagResult};
 pub use metadata::{BagMetadata, qos_profiles_yaml};
 pub use reader::{BagReader, Messages};

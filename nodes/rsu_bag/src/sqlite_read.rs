@@ -19,10 +19,17 @@ use std::path::{Path, PathBuf};
 
 use rusqlite::{Connection, OpenFlags};
 
+use crate::damage::{Damage, DamageKind, DamageLog};
 use crate::{BagError, BagMessage, BagResult, MessageDefinition, ReadFilter, TopicInfo};
+
+/// The first 16 bytes of every SQLite 3 database.
+pub(crate) const SQLITE_MAGIC: &[u8] = b"SQLite format 3\0";
 
 /// Rows per batch at most.
 const BATCH_ROWS: usize = 1024;
+/// Rows are read one id at a time after a damaged page only over an id range this wide at most
+/// (rosbag2 numbers rows 1, 2, ...; a wider range is itself damage, and would take minutes).
+const SALVAGE_ID_RANGE_LIMIT: i64 = 1 << 24;
 /// A batch stops early once it holds this many payload bytes.
 const BATCH_BYTES: usize = 8 * 1024 * 1024;
 
@@ -39,8 +46,23 @@ fn db3_extent(path: &Path) -> BagResult<Db3Extent> {
     let bytes_needed = 100;
     let mut file = std::fs::File::open(path).map_err(|e| BagError::io(path, e))?;
     let file_len = file.metadata().map_err(|e| BagError::io(path, e))?.len();
+    if file_len == 0 {
+        return Err(BagError::EmptyFile {
+            path: path.to_path_buf(),
+            reason: "0 bytes".into(),
+        });
+    }
     let mut header = [0u8; 100];
-    if file_len < bytes_needed || std::io::Read::read_exact(&mut file, &mut header).is_err() {
+    let head_len = usize::try_from(file_len.min(bytes_needed)).unwrap_or(0);
+    std::io::Read::read_exact(&mut file, &mut header[..head_len])
+        .map_err(|e| BagError::io(path, e))?;
+    if !header[..head_len].starts_with(&SQLITE_MAGIC[..head_len.min(SQLITE_MAGIC.len())]) {
+        return Err(BagError::NotARosbag2Db {
+            path: path.to_path_buf(),
+            reason: "not an SQLite 3 database (no `SQLite format 3` header)".into(),
+        });
+    }
+    if file_len < bytes_needed {
         return Err(BagError::Truncated {
             path: path.to_path_buf(),
             offset_bytes: file_len,
@@ -262,7 +284,9 @@ impl Db3 {
                 .map_err(sq)?;
             if let Ok(mut rows) = stmt.query([]) {
                 while let Ok(Some(row)) = rows.next() {
-                    let Ok(id) = row.get::<_, i64>(0) else { break };
+                    let Ok(id) = row.get::<_, i64>(0) else {
+                        continue;
+                    };
                     *counts.entry(id).or_insert(0) += 1;
                 }
             }
@@ -270,7 +294,9 @@ impl Db3 {
         } else if with_counts {
             let mut stmt = self
                 .conn
-                .prepare("SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id")
+                .prepare(
+                    "SELECT topic_id, COUNT(*) FROM messages WHERE typeof(topic_id) = 'integer' GROUP BY topic_id",
+                )
                 .map_err(sq)?;
             stmt.query_map([], |r| {
                 Ok((r.get::<_, i64>(0)?, r.get::<_, i64>(1)?.unsigned_abs()))
@@ -321,10 +347,43 @@ pub(crate) struct Db3Messages {
     batch: VecDeque<BagMessage>,
     pending_error: Option<BagError>,
     exhausted: bool,
+    damage: DamageLog,
+    /// Rows yielded or recorded as skipped so far, to check against SQLite's count at the end.
+    accounted: std::cell::Cell<u64>,
+    /// Whether the count check ran.
+    count_checked: bool,
+    /// The filter, for rows read one by one after corruption.
+    filter: ReadFilter,
+    /// Set once the ordered scan hit a damaged page: the remaining rows are read by id.
+    salvage: Option<Salvage>,
+}
+
+/// Reading the rows after a damaged page one id at a time, each a separate descent of the table's
+/// b-tree, so that only the rows on unreadable pages are lost.
+struct Salvage {
+    next_id: i64,
+    max_id: i64,
+    /// Rows up to this key were yielded by the ordered scan before the damage.
+    done_key: (i64, i64),
+    /// The ids that could not be read, as a range not yet recorded.
+    bad: Option<(i64, i64)>,
+    /// What SQLite said when the ordered scan failed.
+    reason: String,
+}
+
+/// SQLite's name of a value's storage class.
+fn type_name(v: rusqlite::types::ValueRef<'_>) -> &'static str {
+    match v {
+        rusqlite::types::ValueRef::Null => "NULL",
+        rusqlite::types::ValueRef::Integer(_) => "an integer",
+        rusqlite::types::ValueRef::Real(_) => "a real",
+        rusqlite::types::ValueRef::Text(_) => "text",
+        rusqlite::types::ValueRef::Blob(_) => "a blob",
+    }
 }
 
 impl Db3Messages {
-    pub(crate) fn open(path: &Path, filter: &ReadFilter) -> BagResult<Self> {
+    pub(crate) fn open(path: &Path, filter: &ReadFilter, damage: DamageLog) -> BagResult<Self> {
         let db = Db3::open(path)?;
         let topics = db.topic_names()?;
         let mut sql = String::from(
@@ -354,7 +413,65 @@ impl Db3Messages {
             batch: VecDeque::new(),
             pending_error: None,
             exhausted: false,
+            damage,
+            filter: filter.clone(),
+            salvage: None,
+            accounted: std::cell::Cell::new(0),
+            count_checked: false,
         })
+    }
+
+    /// At the clean end of the rows: SQLite's count of the rows the filter selects, against the
+    /// rows read. A damaged page can hide rows from a scan without an error (a damaged rowid or
+    /// cell pointer); the difference is recorded.
+    fn check_count(&mut self) {
+        let mut sql = String::from("SELECT count(*) FROM messages WHERE 1");
+        if let Some(start) = self.filter.start_ns {
+            sql.push_str(&format!(" AND timestamp >= {start}"));
+        }
+        if let Some(end) = self.filter.end_ns {
+            sql.push_str(&format!(" AND timestamp < {end}"));
+        }
+        if let Some(wanted) = &self.filter.topics {
+            let ids: Vec<String> = self
+                .topics
+                .iter()
+                .filter(|(_, (name, _))| wanted.contains(name))
+                .map(|(id, _)| id.to_string())
+                .collect();
+            sql.push_str(&format!(" AND topic_id IN ({})", ids.join(",")));
+        }
+        let counted = self
+            .db
+            .conn
+            .query_row(&sql, [], |r| r.get::<_, i64>(0))
+            .map(i64::unsigned_abs);
+        if let Ok(counted) = counted
+            && counted > self.accounted.get()
+        {
+            self.row_damage(
+                0,
+                Some(counted - self.accounted.get()),
+                format!(
+                    "SQLite counts {counted} matching rows, {} were read or reported: the others are on damaged pages",
+                    self.accounted.get()
+                ),
+            );
+        }
+    }
+
+    fn row_damage(&self, row_id: i64, messages_lost: Option<u64>, reason: String) {
+        let accounted = self.accounted.get();
+        self.accounted
+            .set(accounted.saturating_add(messages_lost.unwrap_or(0)));
+        self.damage.record(Damage {
+            path: self.db.path.clone(),
+            kind: DamageKind::RowSkipped,
+            offset_bytes: row_id.unsigned_abs(),
+            length_bytes: 0,
+            messages_lost,
+            reason,
+        });
     }
 
     /// Reads the next batch; rows read before an error are kept and the error is held back until
@@ -365,14 +482,63 @@ impl Db3Messages {
             let mut rows = stmt.query(rusqlite::params![self.last_key.0, self.last_key.1])?;
             let (mut n, mut bytes) = (0usize, 0usize);
             while let Some(row) = rows.next()? {
+                // `id` is the INTEGER PRIMARY KEY (the rowid), always an integer.
                 let id: i64 = row.get(0)?;
-                let topic_id: i64 = row.get(1)?;
-                let timestamp: i64 = row.get(2)?;
-                let data: Vec<u8> = row.get(3)?;
+                let rusqlite::types::ValueRef::Integer(timestamp) = row.get_ref(2)? else {
+                    // Rows sort by timestamp, integers first: every row from here on has a
+                    // non-integer timestamp and no key to page by.
+                    let remaining = self
+                        .db
+                        .conn
+                        .query_row(
+                            "SELECT COUNT(*) FROM messages WHERE typeof(timestamp) != 'integer'",
+                            [],
+                            |r| r.get::<_, i64>(0),
+                        )
+                        .ok()
+                        .map(i64::unsigned_abs);
+                    self.row_damage(
+                        id,
+                        remaining,
+                        format!(
+                            "row id {id} has {} as its timestamp; it and every later row with a non-integer timestamp were not read",
+                            type_name(row.get_ref(2)?)
+                        ),
+                    );
+                    return Ok(0);
+                };
                 self.last_key = (timestamp, id);
                 n += 1;
+                let topic_id = match row.get_ref(1)? {
+                    rusqlite::types::ValueRef::Integer(t) => t,
+                    other => {
+                        self.row_damage(
+                            id,
+                            Some(1),
+                            format!("row id {id} has {} as its topic id", type_name(other)),
+                        );
+                        continue;
+                    }
+                };
+                let data: Vec<u8> = match row.get_ref(3)? {
+                    rusqlite::types::ValueRef::Blob(b) | rusqlite::types::ValueRef::Text(b) => {
+                        b.to_vec()
+                    }
+                    other => {
+                        self.row_damage(
+                            id,
+                            Some(1),
+                            format!(
+                                "row id {id} (timestamp {timestamp}) has {} as its data, not a blob",
+                                type_name(other)
+                            ),
+                        );
+                        continue;
+                    }
+                };
                 bytes += data.len();
                 let (topic, type_name) = self.topics.get(&topic_id).cloned().unwrap_or_default();
+                self.accounted.set(self.accounted.get() + 1);
                 self.batch.push_back(BagMessage {
                     topic,
                     type_name,
@@ -389,6 +555,7 @@ impl Db3Messages {
         match result {
             Ok(n) if n < BATCH_ROWS => self.exhausted = true,
             Ok(_) => {}
+            Err(e) if self.db.truncated_at.is_none() && is_corruption(&e) => self.start_salvage(&e),
             Err(e) => {
                 self.exhausted = true;
                 self.pending_error = Some(self.db.error(e));
@@ -401,12 +568,158 @@ impl Db3Messages {
     }
 }
 
+/// Whether SQLite reports a damaged database (as opposed to a missing table or a busy file).
+fn is_corruption(e: &rusqlite::Error) -> bool {
+    matches!(
+        e.sqlite_error_code(),
+        Some(rusqlite::ErrorCode::DatabaseCorrupt | rusqlite::ErrorCode::NotADatabase)
+    )
+}
+
+impl Db3Messages {
+    /// The ordered scan hit a damaged page: read the remaining rows by id, when the id range is
+    /// readable; else end with the error.
+    fn start_salvage(&mut self, e: &rusqlite::Error) {
+        let conn = &self.db.conn;
+        let range = conn
+            .query_row("SELECT min(id), max(id) FROM messages", [], |r| {
+                Ok((r.get::<_, Option<i64>>(0)?, r.get::<_, Option<i64>>(1)?))
+            })
+            .or_else(|_| {
+                // The b-tree's edges are damaged: rosbag2 numbers rows 1..=n.
+                conn.query_row("SELECT count(*) FROM messages", [], |r| r.get::<_, i64>(0))
+                    .map(|n| (Some(1), Some(n.saturating_mul(2).saturating_add(1024))))
+            });
+        match range {
+            Ok((Some(min_id), Some(max_id)))
+                if max_id.saturating_sub(min_id) <= SALVAGE_ID_RANGE_LIMIT =>
+            {
+                tracing::debug!(path = %self.db.path.display(), error = %e, "damaged page, reading the remaining rows by id");
+                self.salvage = Some(Salvage {
+                    next_id: min_id,
+                    max_id,
+                    done_key: self.last_key,
+                    bad: None,
+                    reason: e.to_string(),
+                });
+            }
+            _ => {
+                self.exhausted = true;
+                self.pending_error = Some(BagError::sqlite(
+                    &self.db.path,
+                    rusqlite::Error::SqliteFailure(
+                        rusqlite::ffi::Error::new(rusqlite::ffi::SQLITE_CORRUPT),
+                        Some(e.to_string()),
+                    ),
+                ));
+            }
+        }
+    }
+
+    /// Records the pending range of unreadable ids.
+    fn flush_bad(&mut self) {
+        let Some(s) = &mut self.salvage else { return };
+        let Some((first, last)) = s.bad.take() else {
+            return;
+        };
+        let reason = format!(
+            "row ids {first}..={last} are on damaged pages ({}); the rows after them were read by id",
+            s.reason
+        );
+        self.row_damage(first, None, reason);
+    }
+
+    /// Reads up to a batch of rows by id after a damaged page.
+    fn fill_salvage(&mut self) {
+        let wanted_topics: Option<Vec<i64>> = self.filter.topics.as_ref().map(|wanted| {
+            self.topics
+                .iter()
+                .filter(|(_, (name, _))| wanted.contains(name))
+                .map(|(id, _)| *id)
+                .collect()
+        });
+        for _ in 0..BATCH_ROWS {
+            let Some(s) = &mut self.salvage else { return };
+            if s.next_id > s.max_id {
+                self.flush_bad();
+                self.exhausted = true;
+                return;
+            }
+            let id = s.next_id;
+            s.next_id = s.next_id.saturating_add(1);
+            if id == i64::MAX {
+                s.max_id = i64::MIN;
+            }
+            let done_key = s.done_key;
+            let row = self.db.conn.query_row(
+                "SELECT topic_id, timestamp, data FROM messages WHERE id = ?1",
+                [id],
+                |r| {
+                    Ok((
+                        r.get_ref(0)?.as_i64().ok(),
+                        r.get_ref(1)?.as_i64().ok(),
+                        match r.get_ref(2)? {
+                            rusqlite::types::ValueRef::Blob(b)
+                            | rusqlite::types::ValueRef::Text(b) => Some(b.to_vec()),
+                            _ => None,
+                        },
+                    ))
+                },
+            );
+            let (topic_id, timestamp, data) = match row {
+                Err(rusqlite::Error::QueryReturnedNoRows) => {
+                    self.flush_bad();
+                    continue;
+                }
+                Err(_) => {
+                    if let Some(s) = &mut self.salvage {
+                        s.bad = Some(s.bad.map_or((id, id), |(first, _)| (first, id)));
+                    }
+                    continue;
+                }
+                Ok(row) => row,
+            };
+            self.flush_bad();
+            let (Some(topic_id), Some(timestamp), Some(data)) = (topic_id, timestamp, data) else {
+                self.row_damage(id, Some(1), format!("row id {id} has a damaged column"));
+                continue;
+            };
+            let wanted = (timestamp, id) > done_key
+                && self.filter.accepts_time(timestamp)
+                && wanted_topics.as_ref().is_none_or(|w| w.contains(&topic_id));
+            if wanted {
+                let (topic, type_name) = self.topics.get(&topic_id).cloned().unwrap_or_default();
+                self.accounted.set(self.accounted.get() + 1);
+                self.batch.push_back(BagMessage {
+                    topic,
+                    type_name,
+                    log_time_ns: timestamp,
+                    publish_time_ns: None,
+                    data,
+                });
+            }
+        }
+    }
+}
+
 impl Iterator for Db3Messages {
     type Item = BagResult<BagMessage>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        if self.batch.is_empty() && !self.exhausted {
-            self.fill();
+        while self.batch.is_empty() && !self.exhausted {
+            if self.salvage.is_some() {
+                self.fill_salvage();
+            } else {
+                self.fill();
+            }
+        }
+        if self.exhausted
+            && !self.count_checked
+            && self.pending_error.is_none()
+            && self.db.truncated_at.is_none()
+        {
+            self.count_checked = true;
+            self.check_count();
         }
         if let Some(m) = self.batch.pop_front() {
             return Some(Ok(m));
@@ -434,7 +747,7 @@ mod tests {
         drop(conn);
         let db = Db3::open(&path).expect("open");
         assert_eq!(db.schema_version, 1);
-        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all())
+        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all(), DamageLog::default())
             .expect("open")
             .collect::<Result<_, _>>()
             .expect("read");
@@ -473,7 +786,7 @@ mod tests {
         }
         tx.commit().expect("commit");
         drop(conn);
-        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all())
+        let msgs: Vec<_> = Db3Messages::open(&path, &ReadFilter::all(), DamageLog::default())
             .expect("open")
             .collect::<Result<_, _>>()
             .expect("read");
