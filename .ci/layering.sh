@@ -39,13 +39,21 @@ fail=0
 deps() {
     cargo tree --offline -q -p "$1" -e normal --prefix none | sed 1d | cut -d' ' -f1 | sort -u
 }
-for krate in rsu_msgs rsu_perception; do
-    forbidden='^rsu_'
-    [ "$krate" = rsu_perception ] && forbidden='^(rsu_|ros2-client$|rustdds$|tokio$)'
+# rsu_msgs and rsu_perception depend on no project crate; rsu_perception and the pipeline cores
+# (rsu_pipeline) on no DDS or async runtime.
+for krate in rsu_msgs rsu_perception rsu_pipeline; do
+    case $krate in
+        rsu_msgs) forbidden='^rsu_' ;;
+        rsu_perception) forbidden='^(rsu_|ros2-client$|rustdds$|tokio$)' ;;
+        *) forbidden='^(ros2-client|rustdds|tokio|rsu_node)$' ;;
+    esac
     list=$(deps "$krate") || { echo "layering: cargo tree -p $krate failed" >&2; exit 2; }
     for dep in $(printf '%s\n' "$list" | grep -E "$forbidden" || true); do
-        manifest=msgs/Cargo.toml
-        [ "$krate" = rsu_perception ] && manifest=perception/Cargo.toml
+        case $krate in
+            rsu_msgs) manifest=msgs/Cargo.toml ;;
+            rsu_perception) manifest=perception/Cargo.toml ;;
+            *) manifest=nodes/$krate/Cargo.toml ;;
+        esac
         line=$(grep -n "^$dep[ .=]" "$manifest" | cut -d: -f1 | head -n 1)
         echo "$manifest:${line:-1}: crate $krate must not depend on $dep (found in cargo tree -e normal)"
         fail=1

@@ -6,5 +6,8 @@ set -eu
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 cd "$repo"
 tests/setup_env.sh
+# The namespace has no network: fetch every crate the tests need (dev-dependencies too) first, so
+# a fresh machine with an empty cargo cache runs this command alone.
+cargo fetch --locked
 export RSU_PYTHON="$repo/.venv/bin/python"
-exec launch_scripts/netns.sh cargo test --workspace "$@"
+exec launch_scripts/netns.sh cargo test --workspace --offline "$@"

@@ -10,12 +10,12 @@ mod alloc_meter;
 
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
+use rsu_msgs::pointcloud2::Cloud;
 use rsu_msgs::pointcloud2::{
     CloudLayout, DecodeOptions, Decoder, Scalar, decode, decode_with_layout, encode_with_fields,
 };
 use rsu_msgs::sensor_msgs::{PointCloud2, PointField};
 use rsu_msgs::std_msgs::Header;
-use rsu_perception::cloud::Cloud;
 
 #[global_allocator]
 static METER: alloc_meter::Meter = alloc_meter::Meter;

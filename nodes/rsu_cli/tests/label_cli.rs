@@ -338,3 +338,132 @@ fn rendered_frames_of_refined_labels_show_the_refined_boxes() {
     let red = pixels_of(&png, [255, 70, 60], 80);
     assert!(red > 200, "{red} red pixels in {}", png.display());
 }
+
+/// Copies the simulated bag, writing each message `copies(topic, index_on_topic)` times.
+fn copy_with_repeats(src: &Path, dst: &Path, copies: impl Fn(&str, usize) -> usize) {
+    let reader = BagReader::open(src).unwrap();
+    let mut w = BagWriter::create(dst, &WriterOptions::default()).unwrap();
+    for t in reader.topics() {
+        let def = t
+            .message_definition
+            .as_ref()
+            .map(|d| d.text.clone())
+            .unwrap_or_default();
+        w.add_topic(&t.name, &t.type_name, &def, &t.offered_qos_profiles)
+            .unwrap();
+    }
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    for m in reader.messages(&ReadFilter::all()) {
+        let m = m.unwrap();
+        let k = counts.entry(m.topic.clone()).or_default();
+        for _ in 0..copies(&m.topic, *k) {
+            w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
+        }
+        *k += 1;
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn a_message_recorded_twice_is_dropped_and_counted_not_fatal() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    copy_with_repeats(&sim.join("bag"), &bag, |t, i| {
+        if t.ends_with("points") && i == 12 {
+            2
+        } else {
+            1
+        }
+    });
+    let plain = dir.path().join("plain");
+    ok(&label(&sim.join("bag"), &plain, &["--method", "tracked"]));
+    for method in ["refined", "tracked"] {
+        let out = dir.path().join(method);
+        let res = label(&bag, &out, &["--method", method]);
+        ok(&res);
+        let stderr = String::from_utf8_lossy(&res.stderr);
+        assert!(stderr.contains("duplicate"), "{stderr}");
+        let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
+        let gt = DetectionFile::read(&sim.join("gt.json")).unwrap();
+        assert_eq!(
+            labels.results.len(),
+            gt.results.len(),
+            "{method}: every frame"
+        );
+    }
+    // The duplicates change nothing: the same labels as the clean bag.
+    let a = std::fs::read_to_string(plain.join("labels.json")).unwrap();
+    let b = std::fs::read_to_string(dir.path().join("tracked").join("labels.json")).unwrap();
+    let strip = |s: &str| {
+        s.lines()
+            .filter(|l| !l.contains("\"bag\""))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(strip(&a), strip(&b));
+}
+
+#[test]
+fn a_zero_or_nan_roi_range_is_rejected_naming_the_option() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    for v in ["0", "NaN", "-5", "inf"] {
+        let arg = format!("--roi-range-m={v}");
+        let res = label(&sim.join("bag"), &dir.path().join("out"), &[arg.as_str()]);
+        assert!(!res.status.success(), "--roi-range-m {v} accepted");
+        let stderr = String::from_utf8_lossy(&res.stderr);
+        assert!(stderr.contains("--roi-range-m"), "{stderr}");
+    }
+}
+
+#[test]
+fn an_output_that_cannot_be_written_fails_before_labeling() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir_all(out.join("labels.json")).unwrap();
+    let start = std::time::Instant::now();
+    let res = label(&sim.join("bag"), &out, &[]);
+    assert!(!res.status.success());
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(stderr.contains("is a directory"), "{stderr}");
+    assert!(
+        !stderr.contains("ground model warmed up"),
+        "checked only after work: {stderr}"
+    );
+    assert!(start.elapsed().as_secs() < 30);
+    // A file where the output directory should be.
+    let file = dir.path().join("file");
+    std::fs::write(&file, b"x").unwrap();
+    let res = label(&sim.join("bag"), &file, &[]);
+    assert!(!res.status.success());
+    assert!(String::from_utf8_lossy(&res.stderr).contains("creating"));
+}
+
+#[test]
+fn a_flipped_byte_in_a_chunk_labels_the_rest_and_exits_with_the_partial_status() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    let src = sim.join("bag").join("bag_0.mcap");
+    let mut bytes = std::fs::read(&src).unwrap();
+    // A byte in the middle of the file: inside one chunk's compressed records.
+    let at = bytes.len() / 2;
+    bytes[at] ^= 0xff;
+    let bag = dir.path().join("flipped.mcap");
+    std::fs::write(&bag, &bytes).unwrap();
+    let out = dir.path().join("labels");
+    let res = label(&bag, &out, &["--method", "multiscale"]);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert_eq!(res.status.code(), Some(3), "{stderr}");
+    let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
+    let gt = DetectionFile::read(&sim.join("gt.json")).unwrap();
+    let n = labels.results.len();
+    // Frames after the damaged chunk are labeled too: more than the half before it.
+    assert!(
+        n > gt.results.len() * 6 / 10 && n <= gt.results.len(),
+        "{n} of {}",
+        gt.results.len()
+    );
+    assert!(labels.meta.contains_key("bag_damage"), "{:?}", labels.meta);
+}

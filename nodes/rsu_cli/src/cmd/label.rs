@@ -120,6 +120,10 @@ pub struct Summary {
     pub missing: BTreeMap<String, u64>,
     /// The bag error that ended reading early, if any.
     pub bag_error: Option<String>,
+    /// Damage the reader skipped past (one line each: what, where, messages lost), if any.
+    pub bag_damage: Vec<String>,
+    /// True when some of that damage lost messages (the labels miss those frames).
+    pub damage_lost_messages: bool,
     /// Frames dropped because a stage after discovery refused them, by reason (the run goes on).
     pub dropped_frames: BTreeMap<String, u64>,
     /// Sensor messages the sync dropped: arrived after a later frame was decided (`late`), or
@@ -128,9 +132,10 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// True when the labels cover the whole bag: it was read to its end.
+    /// True when the labels cover the whole bag: it was read to its end and no damage the
+    /// reader skipped lost a message.
     pub fn complete(&self) -> bool {
-        self.bag_error.is_none()
+        self.bag_error.is_none() && !self.damage_lost_messages
     }
 }
 
@@ -575,6 +580,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     pass.labels.sort();
     pass.render_deferred()?;
     let frames = pass.frames;
+    let damage = src.reader.damage();
+    let bag_damage: Vec<String> = damage.items.iter().map(ToString::to_string).collect();
     if let Some(e) = &bag_error {
         tracing::warn!(
             "bag {} is damaged: {e}; labeled the {frames} frames before the damage",
@@ -592,6 +599,9 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     meta.insert("use_camera".into(), json!(false));
     if let Some(e) = &bag_error {
         meta.insert("bag_error".into(), json!(e));
+    }
+    if !bag_damage.is_empty() {
+        meta.insert("bag_damage".into(), json!(bag_damage));
     }
     let labels_path = args.out.join("labels.json");
     labels
@@ -633,6 +643,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             .filter(|(_, c)| *c > 0)
             .collect(),
         bag_error,
+        damage_lost_messages: damage.loses_messages(),
+        bag_damage,
         dropped_frames,
         sync_dropped: [("late", sync.late), ("duplicate", sync.duplicates)]
             .into_iter()
@@ -654,6 +666,15 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     }
     for (t, c) in &summary.missing {
         tracing::warn!(topic = %t, frames = c, "frames labeled without this sensor");
+    }
+    if summary.damage_lost_messages {
+        tracing::warn!(
+            damaged_regions = summary.bag_damage.len(),
+            messages_lost = damage.known_messages_lost(),
+            unknown_losses = damage.has_unknown_losses(),
+            "bag {} is damaged: labeled what could be read (exit status 3)",
+            args.bag.display()
+        );
     }
     for (why, c) in &summary.sync_dropped {
         tracing::warn!(
