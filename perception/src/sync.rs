@@ -35,6 +35,12 @@ pub struct SyncStats {
     /// Messages dropped because their topic already had a queued message with the same stamp
     /// (a message recorded twice).
     pub duplicates: u64,
+    /// Messages dropped because their stamp was more than the maximum step away from the other
+    /// topics' (a sensor whose clock jumped while the others' did not).
+    pub out_of_step: u64,
+    /// Times every topic jumped together (a bag loop, a clock reset) and the sync restarted
+    /// from the new stamps.
+    pub rebases: u64,
 }
 
 /// The grouping state; topics are fixed at construction, indexed in sorted-name order.
@@ -48,8 +54,21 @@ pub struct ApproxSync<T> {
     last_group_t0: Option<i64>,
     /// Per topic: the stamp of its message in the last group it was part of.
     last_taken_ns: Vec<Option<i64>>,
+    /// Largest distance of a message's stamp from the watermark that is still in step.
+    max_step_ns: i64,
+    /// Per topic: its latest out-of-step message, kept in case every topic jumps.
+    held: Vec<Option<(i64, T)>>,
     stats: SyncStats,
 }
+
+/// Default [`ApproxSync::with_max_step_ns`]: 10 s of message time. Sensors of one site share a
+/// clock (PTP or NTP); a stamp that far ahead of the others' is a clock fault, not latency.
+pub const DEFAULT_MAX_STEP_NS: i64 = 10_000_000_000;
+
+/// How far, nanoseconds, a stamp may fall behind the latest one seen and still be in step
+/// (beyond it a message could only be late): 1 s, ten frames of a 10 Hz LiDAR. A stream that
+/// jumps back further as a whole (a bag played in a loop) restarts the sync.
+const MAX_BACK_STEP_NS: i64 = 1_000_000_000;
 
 impl<T> ApproxSync<T> {
     /// Groups `topics` (sorted and deduplicated here) with stamps within `max_gap_ns` of each other,
@@ -66,11 +85,22 @@ impl<T> ApproxSync<T> {
             watermark_ns: i64::MIN,
             last_group_t0: None,
             last_taken_ns: vec![None; n],
+            max_step_ns: DEFAULT_MAX_STEP_NS,
+            held: (0..n).map(|_| None).collect(),
             stats: SyncStats {
                 missing: vec![0; n],
                 ..SyncStats::default()
             },
         }
+    }
+
+    /// Sets the largest distance, nanoseconds, of a message's stamp from the latest stamp seen
+    /// for it to be in step. A message further away is dropped and counted
+    /// ([`SyncStats::out_of_step`]) unless every topic has jumped alike, in which case the sync
+    /// emits what it holds and restarts from the new stamps ([`SyncStats::rebases`]).
+    pub fn with_max_step_ns(mut self, max_step_ns: i64) -> Self {
+        self.max_step_ns = max_step_ns.max(0);
+        self
     }
 
     /// The topics, sorted.
@@ -98,6 +128,10 @@ impl<T> ApproxSync<T> {
         if index >= self.queues.len() {
             return Vec::new();
         }
+        if self.out_of_step(stamp_ns) {
+            return self.hold_out_of_step(index, stamp_ns, payload);
+        }
+        self.held[index] = None;
         if self.last_group_t0.is_some_and(|t| stamp_ns <= t) {
             self.stats.late += 1;
             return Vec::new();
@@ -116,6 +150,46 @@ impl<T> ApproxSync<T> {
         q.insert(pos, (stamp_ns, payload));
         self.watermark_ns = self.watermark_ns.max(stamp_ns);
         self.drain(false)
+    }
+
+    /// True when `stamp_ns` is more than the maximum step ahead of the latest stamp seen, or
+    /// more than [`MAX_BACK_STEP_NS`] (at most the maximum step) behind it.
+    fn out_of_step(&self, stamp_ns: i64) -> bool {
+        if self.watermark_ns == i64::MIN {
+            return false;
+        }
+        let ahead = stamp_ns.saturating_sub(self.watermark_ns);
+        ahead > self.max_step_ns || ahead < -MAX_BACK_STEP_NS.min(self.max_step_ns)
+    }
+
+    /// Keeps an out-of-step message (dropping the topic's previous one); when every topic's
+    /// latest message is out of step and they agree with each other, restarts from them.
+    fn hold_out_of_step(&mut self, index: usize, stamp_ns: i64, payload: T) -> Vec<Group<T>> {
+        self.stats.out_of_step += 1;
+        self.held[index] = Some((stamp_ns, payload));
+        let step = self.max_step_ns.unsigned_abs();
+        let all_jumped = self.held.iter().all(|h| {
+            h.as_ref()
+                .is_some_and(|(s, _)| s.abs_diff(stamp_ns) <= step)
+        });
+        if !all_jumped {
+            return Vec::new();
+        }
+        // The whole stream jumped: what is queued belongs to the old time base.
+        let mut out = self.drain(true);
+        self.stats.rebases += 1;
+        self.watermark_ns = i64::MIN;
+        self.last_group_t0 = None;
+        self.last_taken_ns.iter_mut().for_each(|t| *t = None);
+        let held: Vec<Option<(i64, T)>> = self.held.iter_mut().map(Option::take).collect();
+        for (i, h) in held.into_iter().enumerate() {
+            if let Some((s, p)) = h {
+                // Not lost after all.
+                self.stats.out_of_step -= 1;
+                out.extend(self.push(i, s, p));
+            }
+        }
+        out
     }
 
     /// Emits every remaining group (end of stream).
@@ -266,6 +340,44 @@ mod tests {
         let stamps: Vec<i64> = groups.iter().map(|g| g.stamp_ns).collect();
         assert_eq!(stamps, vec![100 * MS, 300 * MS]);
         assert_eq!(s.stats().duplicates, 1);
+    }
+
+    #[test]
+    fn a_sensor_whose_stamps_jump_an_hour_ahead_is_dropped_and_counted_not_the_others() {
+        const HOUR: i64 = 3_600_000 * MS;
+        let mut s = ApproxSync::new(topics(), 30 * MS, 100 * MS);
+        let mut groups = Vec::new();
+        for k in 0..30_i64 {
+            groups.extend(s.push(0, k * 100 * MS, ()));
+            let jump = if (10..20).contains(&k) { HOUR } else { 0 };
+            groups.extend(s.push(1, k * 100 * MS + 4 * MS + jump, ()));
+        }
+        groups.extend(s.finish());
+        assert_eq!(groups.len(), 30, "every frame of topic 0");
+        assert!(groups.iter().all(|g| g.members[0].0 == 0));
+        assert_eq!(s.stats().out_of_step, 10);
+        assert_eq!(s.stats().missing, vec![0, 10]);
+        assert_eq!(s.stats().late, 0);
+        assert_eq!(s.stats().rebases, 0);
+    }
+
+    #[test]
+    fn a_stream_that_jumps_back_as_a_whole_restarts_from_the_new_stamps() {
+        // A bag played in a loop: every topic's stamps go back to the start.
+        let mut s = ApproxSync::new(topics(), 30 * MS, 100 * MS);
+        let mut groups = Vec::new();
+        for lap in 0..2 {
+            for k in 0..30_i64 {
+                groups.extend(s.push(0, k * 100 * MS, lap));
+                groups.extend(s.push(1, k * 100 * MS + 4 * MS, lap));
+            }
+        }
+        groups.extend(s.finish());
+        assert_eq!(groups.len(), 60, "both laps of a 3 s bag, every frame");
+        assert!(groups.iter().all(|g| g.members.len() == 2));
+        assert_eq!(s.stats().rebases, 1);
+        assert_eq!(s.stats().out_of_step, 0, "the held messages were used");
+        assert_eq!(s.stats().late, 0);
     }
 
     #[test]

@@ -149,6 +149,10 @@ impl TfTree {
 
     /// The single root of the tree (the default fixed frame).
     pub fn root(&self) -> Result<String, TfError> {
+        // A loop of parents leaves its frames without a root: name the loop, not the count.
+        for f in self.edges.keys() {
+            self.to_root(f)?;
+        }
         let roots = self.roots();
         match roots.as_slice() {
             [r] => Ok(r.clone()),
@@ -276,5 +280,16 @@ mod tests {
             (p[0][0] - 1.0).abs() < 1e-6 && (p[0][1] - 1.0).abs() < 1e-6,
             "{p:?}"
         );
+    }
+
+    #[test]
+    fn a_cycle_is_named_as_a_cycle_not_as_zero_roots() {
+        let mut tf = TfTree::new();
+        tf.insert("a", "b", Isometry3::identity()).unwrap();
+        tf.insert("b", "c", Isometry3::identity()).unwrap();
+        tf.insert("c", "a", Isometry3::identity()).unwrap();
+        let err = tf.root().unwrap_err();
+        assert!(matches!(err, TfError::Cycle(_)), "{err}");
+        assert!(err.to_string().contains("cycle"), "{err}");
     }
 }

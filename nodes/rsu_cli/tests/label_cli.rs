@@ -467,3 +467,50 @@ fn a_flipped_byte_in_a_chunk_labels_the_rest_and_exits_with_the_partial_status()
     );
     assert!(labels.meta.contains_key("bag_damage"), "{:?}", labels.meta);
 }
+
+#[test]
+fn a_sensor_whose_stamps_jump_an_hour_ahead_costs_only_its_own_messages() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    let src = BagReader::open(&sim.join("bag")).unwrap();
+    let bag = dir.path().join("jump.mcap");
+    let mut w = BagWriter::create(&bag, &WriterOptions::default()).unwrap();
+    let clouds: Vec<String> = src
+        .topics()
+        .iter()
+        .filter(|t| t.type_name == "sensor_msgs/msg/PointCloud2")
+        .map(|t| t.name.clone())
+        .collect();
+    for t in src.topics() {
+        let def = t
+            .message_definition
+            .as_ref()
+            .map(|d| d.text.clone())
+            .unwrap_or_default();
+        w.add_topic(&t.name, &t.type_name, &def, &t.offered_qos_profiles)
+            .unwrap();
+    }
+    let mut k = 0;
+    for m in src.messages(&ReadFilter::all()) {
+        let mut m = m.unwrap();
+        if m.topic == clouds[1] {
+            if (10..20).contains(&k) {
+                // header.stamp.sec follows the 4-byte CDR encapsulation header.
+                let sec = i32::from_le_bytes(m.data[4..8].try_into().unwrap()) + 3600;
+                m.data[4..8].copy_from_slice(&sec.to_le_bytes());
+            }
+            k += 1;
+        }
+        w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
+    }
+    w.finish().unwrap();
+    let out = dir.path().join("labels");
+    let res = label(&bag, &out, &["--method", "multiscale"]);
+    ok(&res);
+    let stderr = String::from_utf8_lossy(&res.stderr);
+    assert!(stderr.contains("out of step"), "{stderr}");
+    let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
+    let gt = DetectionFile::read(&sim.join("gt.json")).unwrap();
+    // Every frame of the first sensor is labeled; the jumped messages are the only loss.
+    assert_eq!(labels.results.len(), gt.results.len());
+}

@@ -126,8 +126,9 @@ pub struct Summary {
     pub damage_lost_messages: bool,
     /// Frames dropped because a stage after discovery refused them, by reason (the run goes on).
     pub dropped_frames: BTreeMap<String, u64>,
-    /// Sensor messages the sync dropped: arrived after a later frame was decided (`late`), or
-    /// recorded twice (`duplicate`).
+    /// Sensor messages the sync dropped: arrived after a later frame was decided (`late`),
+    /// recorded twice (`duplicate`), or stamped more than 10 s ahead of (1 s behind) the other
+    /// sensors (a clock fault).
     pub sync_dropped: BTreeMap<&'static str, u64>,
 }
 
@@ -646,10 +647,14 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         damage_lost_messages: damage.loses_messages(),
         bag_damage,
         dropped_frames,
-        sync_dropped: [("late", sync.late), ("duplicate", sync.duplicates)]
-            .into_iter()
-            .filter(|(_, c)| *c > 0)
-            .collect(),
+        sync_dropped: [
+            ("late", sync.late),
+            ("duplicate", sync.duplicates),
+            ("stamp out of step with the other sensors", sync.out_of_step),
+        ]
+        .into_iter()
+        .filter(|(_, c)| *c > 0)
+        .collect(),
     };
     tracing::info!(
         frames = summary.frames,
@@ -674,6 +679,12 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             unknown_losses = damage.has_unknown_losses(),
             "bag {} is damaged: labeled what could be read (exit status 3)",
             args.bag.display()
+        );
+    }
+    if sync.rebases > 0 {
+        tracing::warn!(
+            times = sync.rebases,
+            "every sensor's stamps jumped together (a loop or a clock reset): the sync restarted"
         );
     }
     for (why, c) in &summary.sync_dropped {
