@@ -64,6 +64,7 @@ pub struct SensorPlacer {
     fixed_frame: String,
     decoders: Vec<Decoder>,
     malformed: Vec<u64>,
+    non_finite: Vec<u64>,
     /// Log each dropped message (off for repeated passes over the same bag).
     pub warn: bool,
 }
@@ -93,6 +94,7 @@ impl SensorPlacer {
                 })
                 .collect(),
             malformed: vec![0; n],
+            non_finite: vec![0; n],
             warn: true,
         }
     }
@@ -112,9 +114,15 @@ impl SensorPlacer {
         &self.malformed
     }
 
-    /// Zeroes the malformed counts (before a pass whose counts are the ones reported).
+    /// Clouds whose points were all NaN or infinite (decoded as empty clouds), per sensor index.
+    pub fn all_non_finite(&self) -> &[u64] {
+        &self.non_finite
+    }
+
+    /// Zeroes the counts (before a pass whose counts are the ones reported).
     pub fn reset_counts(&mut self) {
         self.malformed.iter_mut().for_each(|c| *c = 0);
+        self.non_finite.iter_mut().for_each(|c| *c = 0);
     }
 
     /// Adds transforms (a later `/tf_static` message) to the tree.
@@ -149,7 +157,7 @@ impl SensorPlacer {
         cloud_msg: &PointCloud2,
     ) -> anyhow::Result<Option<SensorInput>> {
         let stamp_ns = cloud_msg.header.stamp.to_nanos();
-        let (cloud, _stats) = match self.decoders[idx].decode(cloud_msg) {
+        let (cloud, stats) = match self.decoders[idx].decode(cloud_msg) {
             Ok(c) => c,
             Err(e) => {
                 self.malformed[idx] += 1;
@@ -159,6 +167,13 @@ impl SensorPlacer {
                 return Ok(None);
             }
         };
+        if stats.total_points > 0 && stats.kept_points == 0 {
+            // Kept (an empty cloud still marks the sensor present) but never silently.
+            self.non_finite[idx] += 1;
+            if self.warn && self.non_finite[idx] == 1 {
+                tracing::warn!(topic = %self.topics[idx], stamp_ns, points = stats.total_points, "every point of the cloud is NaN or infinite");
+            }
+        }
         let frame = &cloud_msg.header.frame_id;
         let site_from_sensor = match self.site_from_sensor[idx] {
             Some(t) => t,

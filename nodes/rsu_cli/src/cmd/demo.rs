@@ -134,6 +134,7 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
             max_sync_gap_ms: 50.0,
             roi_range_m: 60.0,
             ground_warmup_frames: 30,
+            ground_model: None,
             render: is_default.then(|| render_dir.clone()),
             render_every: (sim.frames as usize / 2).max(1),
             gt: is_default.then(|| gt.clone()),

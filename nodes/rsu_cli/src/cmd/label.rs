@@ -27,6 +27,7 @@ use anyhow::{Context as _, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use rsu_perception::discovery::SyncFrame;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
+use rsu_perception::ground::GroundModel;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::refine::RefineParams;
 use rsu_perception::refine::geom::quantile;
@@ -82,9 +83,15 @@ pub struct Args {
     /// Region of interest: BEV distance from the site origin, metres.
     #[arg(long, default_value_t = 60.0)]
     pub roi_range_m: f32,
-    /// Frames read first to learn the site's ground model (0: learn while labeling).
+    /// Frames read first to learn the site's ground model (0: learn while labeling, as a live
+    /// node does). Ignored with --ground-model.
     #[arg(long, default_value_t = 30)]
     pub ground_warmup_frames: usize,
+    /// Start from a ground model saved by an earlier run (its DIR/ground_model.json, e.g. of
+    /// another recording of the same site) instead of a warm-up pass; it keeps learning from
+    /// this bag, and the updated model is written to DIR/ground_model.json.
+    #[arg(long)]
+    pub ground_model: Option<PathBuf>,
     /// Write bird's-eye PNGs of labeled frames into this directory. With `--method refined` a
     /// frame's labels are known only once every track through it has ended, so its rendered
     /// frames are held (points and all) and drawn after the last frame.
@@ -523,14 +530,35 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     };
     let max_gap_ns = (args.max_sync_gap_ms * 1e6).round() as i64;
     let params = args.method.params(args.roi_range_m, args.flow);
-    let mut core = DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone())
-        .context("discovery parameters")?;
+    let loaded_ground = match &args.ground_model {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("reading --ground-model {}", p.display()))?;
+            Some(
+                GroundModel::from_json(&text)
+                    .with_context(|| format!("parsing --ground-model {}", p.display()))?,
+            )
+        }
+        None => None,
+    };
+    let warmup_frames = if loaded_ground.is_some() {
+        0
+    } else {
+        args.ground_warmup_frames
+    };
+    let mut core = match loaded_ground {
+        Some(g) => {
+            DiscoveryCore::with_ground(params, g, topics.clone(), max_gap_ns, fixed_frame.clone())
+        }
+        None => DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone()),
+    }
+    .context("discovery parameters")?;
 
     // Passes before labeling: the site's ground model, MODEST's traversals.
     src.placer.warn = false;
-    if args.ground_warmup_frames > 0 {
+    if warmup_frames > 0 {
         let t = Instant::now();
-        let k = warm_up_ground(&mut src, &mut core, args.ground_warmup_frames)?;
+        let k = warm_up_ground(&mut src, &mut core, warmup_frames)?;
         tracing::info!(
             frames = k,
             seconds = format!("{:.2}", t.elapsed().as_secs_f64()),
@@ -671,6 +699,11 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     }
     for (t, c) in &summary.missing {
         tracing::warn!(topic = %t, frames = c, "frames labeled without this sensor");
+    }
+    for (t, c) in topics.iter().zip(src.placer.all_non_finite()) {
+        if *c > 0 {
+            tracing::warn!(topic = %t, clouds = c, "clouds whose points were all NaN or infinite");
+        }
     }
     if summary.damage_lost_messages {
         tracing::warn!(
