@@ -14,17 +14,18 @@ cloud:
 labels:
 transform:
 sync:
+stats:
 geom:         labels
 io:           cloud
 render:       cloud geom labels
 cluster:      cloud
 boxfit:       cloud geom
-ground:       cloud
+ground:       cloud stats
 flow:         cloud cluster geom
-discovery:    boxfit cloud cluster flow geom ground sync transform
+discovery:    boxfit cloud cluster flow geom ground stats sync transform
 track:        boxfit discovery geom labels
 eval:         geom labels
-refine:       boxfit discovery geom ground labels track
+refine:       boxfit discovery geom ground labels stats track
 sim:          cloud labels sync transform
 sim_pipeline: discovery labels refine sim sync track
 '

@@ -17,6 +17,7 @@ pub mod refine;
 pub mod render;
 pub mod sim;
 pub mod sim_pipeline;
+pub mod stats;
 pub mod sync;
 pub mod track;
 pub mod transform;

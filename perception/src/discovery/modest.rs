@@ -40,6 +40,8 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use rayon::prelude::*;
 use thiserror::Error;
 
+use crate::stats::quantile_linear_ignoring_nan;
+
 /// Parameters of the persistence prior.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PpParams {
@@ -104,18 +106,9 @@ impl PpParams {
     /// [`Self::cluster_max_percentile_pp`], i.e. a large enough share of the cluster is ephemeral.
     /// NaN scores are ignored; a cluster without a finite score is not kept.
     pub fn keeps_cluster(&self, cluster_pp: &[f32]) -> bool {
-        let mut v: Vec<f32> = cluster_pp.iter().copied().filter(|x| !x.is_nan()).collect();
-        if v.is_empty() {
-            return false;
-        }
-        v.sort_by(f32::total_cmp);
-        let rank =
-            f64::from(self.cluster_pp_percentile.clamp(0.0, 100.0)) / 100.0 * (v.len() - 1) as f64;
-        let lo = rank.floor() as usize;
-        let hi = rank.ceil() as usize;
-        let frac = rank - lo as f64;
-        let q = f64::from(v[lo]) + (f64::from(v[hi]) - f64::from(v[lo])) * frac;
-        q <= f64::from(self.cluster_max_percentile_pp)
+        let q = f64::from(self.cluster_pp_percentile.clamp(0.0, 100.0)) / 100.0;
+        quantile_linear_ignoring_nan(cluster_pp, q)
+            .is_some_and(|v| v <= f64::from(self.cluster_max_percentile_pp))
     }
 }
 

@@ -18,6 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::stats::{lower_quartile_floor_rank_f32, quantile_nearest_rank_sorted_f32};
+
 /// Parameters of the ground model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -233,10 +235,10 @@ impl GroundModel {
                     return None;
                 }
                 s.sort_unstable_by(f32::total_cmp);
-                let at = |f: f32| s[((s.len() - 1) as f32 * f).round() as usize];
+                let at = |f: f32| quantile_nearest_rank_sorted_f32(s, f);
                 Some(CellObs {
-                    low_z: at(q),
-                    spread: at(0.9) - at(0.1),
+                    low_z: at(q)?,
+                    spread: at(0.9)? - at(0.1)?,
                 })
             })
             .collect()
@@ -315,8 +317,9 @@ impl GroundModel {
                     );
                 }
                 // The low half of the neighbourhood: robust to objects covering up to half of it.
-                let q = (neigh.len() - 1) / 4;
-                let (_, &mut ref_z, _) = neigh.select_nth_unstable_by(q, f32::total_cmp);
+                let Some(ref_z) = lower_quartile_floor_rank_f32(&mut neigh) else {
+                    continue;
+                };
                 if z - ref_z > allowed {
                     valid[cy * side + cx] = f32::NAN;
                 }

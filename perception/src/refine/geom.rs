@@ -140,16 +140,6 @@ pub fn stride_subsample<T: Copy>(points: &[T], max_points: usize) -> Vec<T> {
     points.iter().step_by(stride).copied().collect()
 }
 
-/// The `q`-quantile (0..1, nearest rank) of `values`; `None` when empty.
-pub fn quantile(values: &mut [f64], q: f64) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_unstable_by(f64::total_cmp);
-    let k = ((values.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
-    values.get(k).copied()
-}
-
 #[cfg(test)]
 mod tests {
     use rand::{Rng, SeedableRng};

@@ -8,7 +8,9 @@ use crate::discovery::DiscoveredObject;
 use crate::geom::angle::{align_yaw, wrap_half_pi, wrap_pi};
 use crate::track::Tracklet;
 
-use super::geom::{Pose2, cap_points, quantile, stride_subsample};
+use crate::stats::{median_midpoint, quantile_nearest_rank, upper_median_sorted};
+
+use super::geom::{Pose2, cap_points, stride_subsample};
 use super::icp::{BevTarget, IcpParams, icp_bev_with_heights};
 use super::pose::fit_fixed_size_pose;
 use super::traffic::TrafficField;
@@ -153,12 +155,12 @@ impl Instance {
 /// the median of the projections within `band_m` inside it (a face's points scatter around it by
 /// the range noise, so the extreme quantiles sit outside it); `band_m <= 0`: the quantiles.
 fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)> {
-    let lo = quantile(values, q)?;
-    let hi = quantile(values, 1.0 - q)?;
+    let lo = quantile_nearest_rank(values, q)?;
+    let hi = quantile_nearest_rank(values, 1.0 - q)?;
     if band_m <= 0.0 {
         return Some((lo, hi));
     }
-    // `values` is sorted by `quantile`; comparisons leave a NaN out of both bands.
+    // `values` is sorted by `quantile_nearest_rank`; comparisons leave a NaN out of both bands.
     let lo_band: Vec<f64> = values
         .iter()
         .copied()
@@ -169,8 +171,10 @@ fn face_positions(values: &mut [f64], q: f64, band_m: f64) -> Option<(f64, f64)>
         .copied()
         .filter(|v| *v >= hi - band_m)
         .collect();
-    let median = |v: &[f64]| v.get(v.len() / 2).copied();
-    Some((median(&lo_band)?, median(&hi_band)?))
+    Some((
+        upper_median_sorted(&lo_band)?,
+        upper_median_sorted(&hi_band)?,
+    ))
 }
 
 /// How the faces of a box are placed on its points ([`RefineParams`]' `height_quantile`,
@@ -442,10 +446,10 @@ pub(super) fn fit_to_instances(
     let [mut lo1, mut hi1, mut tops] = ext;
     // A few instances merged with something above (a tree crown) must not raise the box: the
     // height is at most the median instance's top.
-    let height = height.min(quantile(&mut tops, 0.5)?.max(0.1));
+    let height = height.min(quantile_nearest_rank(&mut tops, 0.5)?.max(0.1));
     let (ilo1, ihi1) = (
-        quantile(&mut lo1, face_quantile)?,
-        quantile(&mut hi1, 1.0 - face_quantile)?,
+        quantile_nearest_rank(&mut lo1, face_quantile)?,
+        quantile_nearest_rank(&mut hi1, 1.0 - face_quantile)?,
     );
     let mut f = aggregate_faces(agg, b.yaw, faces)?;
     let along = (f.along.0.min(ilo1), f.along.1.max(ihi1));
@@ -540,13 +544,13 @@ impl InstanceBounds<'_> {
         let mut width = hi - lo;
         if self.floor {
             let mut faces: Vec<f64> = self.extents.iter().map(|e| e.faces_m[axis]).collect();
-            if let Some(floor) = quantile(&mut faces, 0.5) {
+            if let Some(floor) = quantile_nearest_rank(&mut faces, 0.5) {
                 width = width.max(floor.min(length));
             }
         }
         if let Some(q) = self.cap_quantile {
             let mut spans: Vec<f64> = self.extents.iter().map(|e| e.span_m[axis]).collect();
-            if let Some(cap) = quantile(&mut spans, q) {
+            if let Some(cap) = quantile_nearest_rank(&mut spans, q) {
                 width = width.min(cap);
             }
         }
@@ -569,7 +573,7 @@ impl InstanceBounds<'_> {
     /// above (a tree crown over a parked car) must not raise the box.
     fn cap_height(&self, height_m: f64) -> f64 {
         let mut tops: Vec<f64> = self.extents.iter().map(|e| e.top_m).collect();
-        quantile(&mut tops, 0.5).map_or(height_m, |top| height_m.min(top.max(0.1)))
+        quantile_nearest_rank(&mut tops, 0.5).map_or(height_m, |top| height_m.min(top.max(0.1)))
     }
 }
 
@@ -672,13 +676,13 @@ fn theil_sen(t_s: &[f64], values: &[f64], t0_s: f64) -> Option<(f64, f64)> {
             }
         }
     }
-    let slope = median(&mut slopes)?;
+    let slope = median_midpoint(&mut slopes)?;
     let mut at_t0: Vec<f64> = t_s
         .iter()
         .zip(values)
         .map(|(t, v)| v - slope * (t - t0_s))
         .collect();
-    Some((slope, median(&mut at_t0)?))
+    Some((slope, median_midpoint(&mut at_t0)?))
 }
 
 /// [`theil_sen`] of planar positions `xy` over `t_s`, per axis: the velocity and the position at
@@ -694,20 +698,6 @@ pub(super) fn theil_sen_xy(
     };
     let ((vx, x), (vy, y)) = (axis(0)?, axis(1)?);
     Some(([vx, vy], [x, y]))
-}
-
-/// The median (the mean of the middle two for an even count); `None` when empty.
-fn median(values: &mut [f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    values.sort_unstable_by(f64::total_cmp);
-    let n = values.len();
-    Some(if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    })
 }
 
 /// Looks up a frame by stamp in frames sorted by stamp.

@@ -29,8 +29,8 @@ use rsu_perception::discovery::SyncFrame;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::refine::RefineParams;
-use rsu_perception::refine::geom::quantile;
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
+use rsu_perception::stats::quantile_nearest_rank;
 use rsu_perception::track::TrackerParams;
 use rsu_pipeline::convert::{boxes_of_discovered, boxes_of_tracked, from_discovered_msg};
 use rsu_pipeline::{
@@ -625,8 +625,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         frames,
         boxes: labels.boxes() as u64,
         discovery_ms: [
-            quantile(&mut sorted, 0.5).unwrap_or(0.0),
-            quantile(&mut sorted, 0.95).unwrap_or(0.0),
+            quantile_nearest_rank(&mut sorted, 0.5).unwrap_or(0.0),
+            quantile_nearest_rank(&mut sorted, 0.95).unwrap_or(0.0),
             sorted.last().copied().unwrap_or(0.0),
         ],
         wall_s: start.elapsed().as_secs_f64(),
