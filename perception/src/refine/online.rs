@@ -50,12 +50,11 @@ use crate::discovery::DiscoveredObject;
 use crate::geom::angle::{align_yaw, wrap_pi};
 use crate::track::TrackOutput;
 
+use super::aggregate_box::{AggregateBox, FaceParams, fit_aggregate};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
-use super::offline::{
-    AggregateBox, FaceParams, Instance, InstanceBounds, OwnExtents, bev_of, fit_aggregate,
-    instance_box_pose, theil_sen_xy,
-};
+use super::instances::{Instance, InstanceBounds, OwnExtents, bev_of, instance_box_pose};
+use super::theil_sen::theil_sen_xy;
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 

@@ -256,14 +256,14 @@ fn heading_search_on_a_subset_keeps_the_aggregate_box() {
         agg.extend(car(&mut rng, 0.0, 0.0, 0.0, 0.0).points);
     }
     for q in [0.01, 0.0] {
-        let faces = offline::FaceParams {
+        let faces = aggregate_box::FaceParams {
             height_quantile: 1.0,
             extent_quantile: q,
             edge_band_m: 0.1,
             slice_m: 0.4,
         };
-        let all = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
-        let sub = offline::fit_aggregate(&agg, &faces, 150, None).unwrap();
+        let all = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
+        let sub = aggregate_box::fit_aggregate(&agg, &faces, 150, None).unwrap();
         let (pose_all, size_all) = (all.from_box, all.size_lwh_m);
         let (pose_sub, size_sub) = (sub.from_box, sub.size_lwh_m);
         assert!(
@@ -314,13 +314,13 @@ fn car_with_cabin(rng: &mut ChaCha8Rng) -> Vec<[f32; 3]> {
 
 /// The side heights of the unsliced fit.
 fn mixed_sides(points: &[[f32; 3]]) -> Option<[f64; 2]> {
-    let faces = offline::FaceParams {
+    let faces = aggregate_box::FaceParams {
         height_quantile: 0.99,
         extent_quantile: 0.01,
         edge_band_m: 0.1,
         slice_m: 0.0,
     };
-    offline::fit_aggregate(points, &faces, 0, None)
+    aggregate_box::fit_aggregate(points, &faces, 0, None)
         .unwrap()
         .sides_z_m
 }
@@ -329,15 +329,15 @@ fn mixed_sides(points: &[[f32; 3]]) -> Option<[f64; 2]> {
 fn sliced_faces_follow_the_body_and_not_the_narrower_cabin() {
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 4);
     let points = car_with_cabin(&mut rng);
-    let faces = |slice_m| offline::FaceParams {
+    let faces = |slice_m| aggregate_box::FaceParams {
         height_quantile: 0.99,
         extent_quantile: 0.01,
         edge_band_m: 0.1,
         slice_m,
     };
-    let fitted = offline::fit_aggregate(&points, &faces(0.4), 0, None).unwrap();
+    let fitted = aggregate_box::fit_aggregate(&points, &faces(0.4), 0, None).unwrap();
     let sliced = fitted.size_lwh_m;
-    let mixed = offline::fit_aggregate(&points, &faces(0.0), 0, None)
+    let mixed = aggregate_box::fit_aggregate(&points, &faces(0.0), 0, None)
         .unwrap()
         .size_lwh_m;
     // All heights together, the sides' bands take in the cabin's sides 5 cm inside the body's
@@ -367,17 +367,17 @@ fn turned(points: &[[f32; 3]], yaw_rad: f64) -> Vec<[f32; 3]> {
 }
 
 /// The faces of the default refinement.
-fn default_faces() -> offline::FaceParams {
-    offline::FaceParams::of(&RefineParams::default())
+fn default_faces() -> aggregate_box::FaceParams {
+    aggregate_box::FaceParams::of(&RefineParams::default())
 }
 
 /// Bounds from `extents` with the cap at `cap_quantile` and the floor on or off.
 fn bounds(
-    extents: &[offline::OwnExtents],
+    extents: &[instances::OwnExtents],
     cap_quantile: Option<f64>,
     floor: bool,
-) -> offline::InstanceBounds<'_> {
-    offline::InstanceBounds {
+) -> instances::InstanceBounds<'_> {
+    instances::InstanceBounds {
         extents,
         cap_quantile,
         floor,
@@ -385,8 +385,8 @@ fn bounds(
 }
 
 /// Extents with the same spans and faces, `[x, y]`, 1.5 m high.
-fn extents(xy: [f64; 2]) -> offline::OwnExtents {
-    offline::OwnExtents {
+fn extents(xy: [f64; 2]) -> instances::OwnExtents {
+    instances::OwnExtents {
         span_m: xy,
         faces_m: xy,
         top_m: 1.5,
@@ -403,14 +403,14 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
     for (k, v) in views.iter().enumerate() {
         agg.extend(turned(v, (k as f64 - 4.0).to_radians() * 1.25));
     }
-    let own: Vec<offline::OwnExtents> = views
+    let own: Vec<instances::OwnExtents> = views
         .iter()
-        .map(|v| offline::own_extents(v, 0.05).unwrap())
+        .map(|v| instances::own_extents(v, 0.05).unwrap())
         .collect();
     let faces = default_faces();
-    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let plain = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
     let cap = bounds(&own, Some(0.9), false);
-    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
+    let capped = aggregate_box::fit_aggregate(&agg, &faces, 0, Some(cap)).unwrap();
     assert!(plain.size_lwh_m[1] > 1.9, "{:?}", plain.size_lwh_m);
     // The views' own spans: 1.8 m and the noise of their extreme points (2 cm each side).
     assert!(
@@ -425,7 +425,7 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
     assert!((a.x_m - b.x_m).abs() < 1e-9 && (a.y_m - b.y_m).abs() < 1e-9);
     assert_eq!(a.yaw_rad, b.yaw_rad);
     // The floor (the median view's faces, inside its span) does not widen it again.
-    let both = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+    let both = aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
     assert_eq!(both.unwrap().size_lwh_m, capped.size_lwh_m);
     // The same through the offline fit with the instances' end faces.
     let in_ref: Vec<Vec<[f32; 3]>> = views
@@ -433,7 +433,7 @@ fn width_cap_undoes_an_aggregate_widened_by_turned_instances() {
         .enumerate()
         .map(|(k, v)| turned(v, (k as f64 - 4.0).to_radians() * 1.25))
         .collect();
-    let fitted = offline::fit_to_instances(&agg, &in_ref, &faces, 0.5, Some(cap)).unwrap();
+    let fitted = aggregate_box::fit_to_instances(&agg, &in_ref, &faces, 0.5, Some(cap)).unwrap();
     assert!(
         (fitted.size_lwh_m[1] - capped.size_lwh_m[1]).abs() < 1e-9,
         "{:?}",
@@ -449,11 +449,13 @@ fn instances_wider_than_the_aggregate_widen_it_only_to_their_median_faces() {
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 6);
     let agg = car_with_cabin(&mut rng);
     let faces = default_faces();
-    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let plain = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
     let own = [[4.6, 1.95], [4.5, 1.9], [5.2, 2.6]].map(extents);
-    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.5), false)));
+    let capped =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.5), false)));
     assert_eq!(capped.unwrap(), plain);
-    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+    let floored =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
     let size = floored.unwrap().size_lwh_m;
     assert!((size[1] - 1.95).abs() < 1e-9, "{size:?} {plain:?}");
     assert_eq!(size[0], plain.size_lwh_m[0]);
@@ -478,13 +480,14 @@ fn width_floor_restores_a_far_side_that_few_points_sample() {
         })
         .collect();
     let agg: Vec<[f32; 3]> = views.concat();
-    let own: Vec<offline::OwnExtents> = views
+    let own: Vec<instances::OwnExtents> = views
         .iter()
-        .map(|v| offline::own_extents(v, 0.05).unwrap())
+        .map(|v| instances::own_extents(v, 0.05).unwrap())
         .collect();
     let faces = default_faces();
-    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
-    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, true))).unwrap();
+    let plain = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let floored =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, true))).unwrap();
     assert!(plain.size_lwh_m[1] < 1.75, "{:?}", plain.size_lwh_m);
     assert!(
         (floored.size_lwh_m[1] - 1.8).abs() < 0.03,
@@ -495,16 +498,18 @@ fn width_floor_restores_a_far_side_that_few_points_sample() {
     assert_eq!(floored.size_lwh_m[0], plain.size_lwh_m[0]);
     // A cap below the floor wins (an instance's faces lie within its span, so only a cap
     // quantile below the median can cross the floor).
-    let crossed = [offline::OwnExtents {
+    let crossed = [instances::OwnExtents {
         span_m: [4.5, 1.85],
         faces_m: [4.5, 1.9],
         top_m: 1.5,
     }; 3];
-    let capped = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&crossed, Some(0.5), true)));
+    let capped =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&crossed, Some(0.5), true)));
     assert!((capped.unwrap().size_lwh_m[1] - 1.85).abs() < 1e-9);
     // The floor never makes a box wider than it is long.
     let wide = [[4.5, 5.0]; 3].map(extents);
-    let floored = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&wide, None, true))).unwrap();
+    let floored =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&wide, None, true))).unwrap();
     assert!(
         (floored.size_lwh_m[1] - plain.size_lwh_m[0]).abs() < 1e-9,
         "{:?}",
@@ -529,13 +534,14 @@ fn crown_over_some_instances_does_not_raise_the_box() {
         })
         .collect();
     let agg = views.concat();
-    let own: Vec<offline::OwnExtents> = views
+    let own: Vec<instances::OwnExtents> = views
         .iter()
-        .map(|v| offline::own_extents(v, 0.05).unwrap())
+        .map(|v| instances::own_extents(v, 0.05).unwrap())
         .collect();
     let faces = default_faces();
-    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
-    let bounded = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, false))).unwrap();
+    let plain = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let bounded =
+        aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, None, false))).unwrap();
     assert!(plain.size_lwh_m[2] > 3.5, "{:?}", plain.size_lwh_m);
     assert!(
         (bounded.size_lwh_m[2] - 1.5).abs() < 0.03,
@@ -551,13 +557,14 @@ fn width_bounds_read_the_instances_lengthwise_axis_when_the_box_is_turned() {
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 7);
     let agg = turned(&car_with_cabin(&mut rng), std::f64::consts::FRAC_PI_2);
     let faces = default_faces();
-    let plain = offline::fit_aggregate(&agg, &faces, 0, None).unwrap();
+    let plain = aggregate_box::fit_aggregate(&agg, &faces, 0, None).unwrap();
     assert!(
         (wrap_half_pi(plain.from_box.yaw_rad).abs() - std::f64::consts::FRAC_PI_2).abs() < 0.05
     );
     for target in [1.7, 1.9] {
         let own = [[target, 4.5]; 3].map(extents);
-        let fitted = offline::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
+        let fitted =
+            aggregate_box::fit_aggregate(&agg, &faces, 0, Some(bounds(&own, Some(0.9), true)));
         let size = fitted.unwrap().size_lwh_m;
         assert!((size[1] - target).abs() < 1e-9, "{size:?} {plain:?}");
         assert_eq!(size[0], plain.size_lwh_m[0]);
@@ -569,7 +576,7 @@ fn own_extents_are_those_of_the_instance_in_its_box() {
     let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 8);
     let params = RefineParams::default();
     let object = car(&mut rng, 10.0, -3.0, 0.6, 0.3);
-    let inst = offline::Instance::new(&object, 0.6, [0.0, 0.0], &params);
+    let inst = instances::Instance::new(&object, 0.6, [0.0, 0.0], &params);
     let e = inst.own_extents(&params).expect("extents");
     let [l, w] = e.span_m;
     assert!((l - 4.5).abs() < 0.03 && (w - 1.8).abs() < 0.03, "{e:?}");
@@ -583,7 +590,7 @@ fn own_extents_are_those_of_the_instance_in_its_box() {
     let mut sparse = object.clone();
     sparse.points.truncate(5);
     sparse.num_points = 5;
-    let inst = offline::Instance::new(&sparse, 0.6, [0.0, 0.0], &params);
+    let inst = instances::Instance::new(&sparse, 0.6, [0.0, 0.0], &params);
     assert_eq!(inst.own_extents(&params), None);
 }
 
