@@ -1,11 +1,12 @@
 //! Offline refinement of whole tracklets (non-causal; the labels).
 
 use std::collections::VecDeque;
+use std::ops::Range;
 
 use crate::geom::angle::{align_yaw, wrap_pi};
 use crate::track::Tracklet;
 
-use super::aggregate_box::{FaceParams, fit_aggregate, fit_to_instances};
+use super::aggregate_box::{AggregateBox, FaceParams, fit_aggregate, fit_to_instances};
 use super::geom::{Pose2, cap_points, stride_subsample};
 use super::icp::icp_bev_with_heights;
 use super::instances::{
@@ -111,23 +112,76 @@ pub(super) fn refine_tracklets(
     Ok(out)
 }
 
-/// Per-entry working state.
+/// Per-entry working state of [`refine_tracklet`]: one per tracklet entry, matched or coasting,
+/// in entry order.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
+    /// The entry's frame stamp, nanoseconds.
     stamp_ns: i64,
+    /// The refined BEV pose of the box centre (site frame); `None` until one is known.
     pose: Option<Pose2>,
+    /// Height of the box centre (site frame), metres.
     z_m: f64,
+    /// BEV velocity (site frame), m/s.
     velocity_mps: [f64; 2],
+    /// Points of the matched detection (0 for a coasting entry).
     num_points: u32,
+    /// True when the pose was interpolated between neighbouring refined poses.
     interpolated: bool,
 }
 
+/// Refines one tracklet into one box per entry, in these steps:
+///
+/// 1. [`tracklet_instances`]: each matched detection in its own box frame, deskewed;
+/// 2. [`reference_instance`]: the instance with the most points;
+/// 3. [`align_instances`]: BEV ICP of every instance onto the reference (or the aggregate grown
+///    outwards from it) and the aggregate of the aligned points;
+/// 4. [`fit_tracklet_box`]: the box, its size fixed from here on;
+/// 5. [`fixed_size_poses`]: each instance's pose of that box;
+/// 6. [`centred_velocities`]: velocities (and outlying centres) from a robust line through the
+///    neighbouring centres;
+/// 7. [`orient_headings`]: headings along the motion, or one consistent direction modulo pi;
+/// 8. [`merge_stationary_runs`]: one pose per stationary stretch;
+/// 9. [`interpolate_coasting`]: poses of the coasting entries;
+/// 10. [`refined_track`]: the score and the boxes.
+///
+/// `Ok(None)` when the tracklet has no matched detection or no box fits its aggregate.
 fn refine_tracklet(
     t: &Tracklet,
     frames: &[FrameObjects],
     params: &RefineParams,
 ) -> Result<Option<RefinedTrack>, RefineError> {
-    // 1. Instances in their box frames.
+    let instances = tracklet_instances(t, frames, params)?;
+    let Some(reference) = reference_instance(&instances) else {
+        return Ok(None);
+    };
+    let alignment = align_instances(&instances, reference, params);
+    let Some(fitted) = fit_tracklet_box(&instances, &alignment, params) else {
+        return Ok(None);
+    };
+    let size_lwh_m = fitted.size_lwh_m;
+    let mut slots = fixed_size_poses(t, &instances, &alignment, &fitted, params);
+    if let VelocitySource::Centred { half_window } = params.velocity {
+        centred_velocities(&mut slots, half_window, params.trajectory_outlier_m);
+    }
+    let heading = orient_headings(&mut slots, params);
+    merge_stationary_runs(&mut slots, &instances, size_lwh_m, params);
+    if params.fill_coasting {
+        interpolate_coasting(&mut slots);
+    }
+    Ok(Some(refined_track(
+        t, &slots, &alignment, size_lwh_m, heading, params,
+    )))
+}
+
+/// Step 1: the instance of every matched entry (`(entry index, instance)`, in entry order), in
+/// its detection's box frame with the yaw aligned to the track's and deskewed by the track's
+/// velocity ([`Instance::new`]). Errors when an entry names a frame or detection `frames` lacks.
+fn tracklet_instances(
+    t: &Tracklet,
+    frames: &[FrameObjects],
+    params: &RefineParams,
+) -> Result<Vec<(usize, Instance)>, RefineError> {
     let mut instances: Vec<(usize, Instance)> = Vec::new();
     for (k, e) in t.entries.iter().enumerate() {
         let Some(index) = e.detection else { continue };
@@ -150,138 +204,228 @@ fn refine_tracklet(
             ),
         ));
     }
-    let Some(reference) = instances
+    Ok(instances)
+}
+
+/// Step 2: the index (into `instances`) of the instance with the most points, the earliest on a
+/// tie: the best-sampled view is the alignment target and the aggregate's frame. `None` when
+/// there is no instance.
+fn reference_instance(instances: &[(usize, Instance)]) -> Option<usize> {
+    instances
         .iter()
         .enumerate()
         .max_by(|a, b| a.1.1.num_points.cmp(&b.1.1.num_points).then(b.0.cmp(&a.0)))
         .map(|(i, _)| i)
-    else {
-        return Ok(None);
-    };
+}
 
-    // 2. ICP of every instance to the reference (or to the aggregate grown outward from it), in
-    // BEV, then 3. the aggregate.
-    let max_length_m = instances[reference].1.length_m * params.max_instance_length_ratio;
-    let mut ref_from_object = vec![Pose2::IDENTITY; instances.len()];
-    let mut aligned = vec![false; instances.len()];
-    aligned[reference] = true;
-    let mut agg: Vec<[f32; 3]> = instances[reference].1.local.clone();
-    let add = |agg: &mut Vec<[f32; 3]>, inst: &Instance, ro: Pose2| {
-        let ro = ro.mapper();
-        agg.extend(inst.local.iter().map(|p| {
+/// The outcome of [`align_instances`], per instance in the order of `instances`.
+#[derive(Debug, Clone)]
+struct Alignment {
+    /// `ref_from_object` of each instance: its object frame into the reference's (identity where
+    /// not aligned).
+    ref_from_object: Vec<Pose2>,
+    /// Whether the instance is in the aggregate (the reference always; the others when their ICP
+    /// converged).
+    aligned: Vec<bool>,
+    /// The aligned instances' points in the reference's object frame, capped to
+    /// `max_aggregate_points` by voxels of `voxel_m`.
+    aggregate: Vec<[f32; 3]>,
+}
+
+impl Alignment {
+    /// Records instance `i` as aligned by `ref_from_object` and adds its points to the aggregate.
+    fn accept(&mut self, i: usize, inst: &Instance, ref_from_object: Pose2) {
+        self.ref_from_object[i] = ref_from_object;
+        self.aligned[i] = true;
+        let ro = ref_from_object.mapper();
+        self.aggregate.extend(inst.local.iter().map(|p| {
             let q = ro([f64::from(p[0]), f64::from(p[1])]);
             [q[0] as f32, q[1] as f32, p[2]]
         }));
+    }
+
+    /// The aligned instances' points, each instance in the reference's object frame.
+    fn aligned_points(&self, instances: &[(usize, Instance)]) -> Vec<Vec<[f32; 3]>> {
+        instances
+            .iter()
+            .zip(&self.ref_from_object)
+            .zip(&self.aligned)
+            .filter(|(_, a)| **a)
+            .map(|(((_, inst), ro), _)| {
+                inst.local
+                    .iter()
+                    .map(|p| {
+                        let q = ro.apply([f64::from(p[0]), f64::from(p[1])]);
+                        [q[0] as f32, q[1] as f32, p[2]]
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Step 3: BEV ICP of every instance onto the reference's points ([`AlignTarget::Reference`]) or
+/// onto the aggregate grown outwards from it ([`AlignTarget::GrowingAggregate`]), and the
+/// aggregate of the reference and every converged instance. Instances longer than
+/// `max_instance_length_ratio` times the reference are left out (merged with something).
+fn align_instances(
+    instances: &[(usize, Instance)],
+    reference: usize,
+    params: &RefineParams,
+) -> Alignment {
+    let max_length_m = instances[reference].1.length_m * params.max_instance_length_ratio;
+    let mut alignment = Alignment {
+        ref_from_object: vec![Pose2::IDENTITY; instances.len()],
+        aligned: vec![false; instances.len()],
+        aggregate: instances[reference].1.local.clone(),
     };
+    alignment.aligned[reference] = true;
     match params.align {
         AlignTarget::Reference => {
-            let target = bev_target(&instances[reference].1.local, &params.icp);
-            for (i, (_, inst)) in instances.iter().enumerate() {
-                if i == reference || inst.length_m > max_length_m {
-                    continue;
-                }
-                let r = icp_bev_with_heights(
-                    &target,
-                    &inst.local_bev(),
-                    &heights_of(&inst.local, &params.icp),
-                    Pose2::IDENTITY,
-                    &params.icp,
-                );
-                if r.converged {
-                    ref_from_object[i] = r.target_from_source;
-                    aligned[i] = true;
-                    add(&mut agg, inst, r.target_from_source);
-                }
-            }
+            align_to_reference(instances, reference, max_length_m, params, &mut alignment);
         }
         AlignTarget::GrowingAggregate => {
-            // Outward from the reference in time, alternating sides; each instance starts from
-            // the transform of its aligned neighbour towards the reference (consecutive boxes
-            // share their bias), and is aligned to everything aligned so far.
-            let n = instances.len();
-            let mut order = Vec::with_capacity(n);
-            for d in 1..n {
-                if reference >= d {
-                    order.push((reference - d, reference - d + 1));
+            align_to_growing_aggregate(instances, reference, max_length_m, params, &mut alignment);
+        }
+    }
+    alignment.aggregate = cap_points(
+        &alignment.aggregate,
+        params.voxel_m,
+        params.max_aggregate_points,
+    );
+    alignment
+}
+
+/// [`AlignTarget::Reference`]: each instance (not longer than `max_length_m`) from the identity
+/// onto the reference's points.
+fn align_to_reference(
+    instances: &[(usize, Instance)],
+    reference: usize,
+    max_length_m: f64,
+    params: &RefineParams,
+    alignment: &mut Alignment,
+) {
+    let target = bev_target(&instances[reference].1.local, &params.icp);
+    for (i, (_, inst)) in instances.iter().enumerate() {
+        if i == reference || inst.length_m > max_length_m {
+            continue;
+        }
+        let r = icp_bev_with_heights(
+            &target,
+            &inst.local_bev(),
+            &heights_of(&inst.local, &params.icp),
+            Pose2::IDENTITY,
+            &params.icp,
+        );
+        if r.converged {
+            alignment.accept(i, inst, r.target_from_source);
+        }
+    }
+}
+
+/// `(instance, its neighbour towards the reference)` outward from `reference` in time,
+/// alternating sides (earlier first), over `n` instances.
+fn growth_order(reference: usize, n: usize) -> Vec<(usize, usize)> {
+    let mut order = Vec::with_capacity(n);
+    for d in 1..n {
+        if reference >= d {
+            order.push((reference - d, reference - d + 1));
+        }
+        if reference + d < n {
+            order.push((reference + d, reference + d - 1));
+        }
+    }
+    order
+}
+
+/// [`AlignTarget::GrowingAggregate`]: outward from the reference in time ([`growth_order`]), each
+/// instance (not longer than `max_length_m`) aligned to everything aligned so far, starting from
+/// the transform of its neighbour towards the reference (consecutive boxes share their bias).
+/// The ICP target follows the aggregate after each of the first `GROWING_TARGET_EVERY` added
+/// instances and then every `GROWING_TARGET_EVERY` (bounds the cost of rebuilding it).
+fn align_to_growing_aggregate(
+    instances: &[(usize, Instance)],
+    reference: usize,
+    max_length_m: f64,
+    params: &RefineParams,
+    alignment: &mut Alignment,
+) {
+    let n = instances.len();
+    let mut target = bev_target(&alignment.aggregate, &params.icp);
+    let mut last_init = vec![Pose2::IDENTITY; n];
+    let mut added = 0_usize;
+    for (i, towards) in growth_order(reference, n) {
+        let init = if alignment.aligned[towards] {
+            alignment.ref_from_object[towards]
+        } else {
+            last_init[towards]
+        };
+        last_init[i] = init;
+        let inst = &instances[i].1;
+        if inst.length_m > max_length_m {
+            continue;
+        }
+        let r = icp_bev_with_heights(
+            &target,
+            &inst.local_bev(),
+            &heights_of(&inst.local, &params.icp),
+            init,
+            &params.icp,
+        );
+        if r.converged {
+            alignment.accept(i, inst, r.target_from_source);
+            added += 1;
+            if added.is_multiple_of(GROWING_TARGET_EVERY) || added < GROWING_TARGET_EVERY {
+                if alignment.aggregate.len() > 2 * params.max_aggregate_points {
+                    alignment.aggregate = cap_points(
+                        &alignment.aggregate,
+                        params.voxel_m,
+                        params.max_aggregate_points,
+                    );
                 }
-                if reference + d < n {
-                    order.push((reference + d, reference + d - 1));
-                }
-            }
-            let mut target = bev_target(&agg, &params.icp);
-            let mut last_init = vec![Pose2::IDENTITY; n];
-            let mut added = 0_usize;
-            for (i, towards) in order {
-                let init = if aligned[towards] {
-                    ref_from_object[towards]
-                } else {
-                    last_init[towards]
-                };
-                last_init[i] = init;
-                let inst = &instances[i].1;
-                if inst.length_m > max_length_m {
-                    continue;
-                }
-                let r = icp_bev_with_heights(
-                    &target,
-                    &inst.local_bev(),
-                    &heights_of(&inst.local, &params.icp),
-                    init,
-                    &params.icp,
-                );
-                if r.converged {
-                    ref_from_object[i] = r.target_from_source;
-                    aligned[i] = true;
-                    add(&mut agg, inst, r.target_from_source);
-                    added += 1;
-                    // The target follows the aggregate every few instances (bounds the cost).
-                    if added.is_multiple_of(GROWING_TARGET_EVERY) || added < GROWING_TARGET_EVERY {
-                        if agg.len() > 2 * params.max_aggregate_points {
-                            agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
-                        }
-                        target = bev_target(&agg, &params.icp);
-                    }
-                }
+                target = bev_target(&alignment.aggregate, &params.icp);
             }
         }
     }
-    let agg = cap_points(&agg, params.voxel_m, params.max_aggregate_points);
-    // The instances the aggregate holds (not those too long, merged with something, or whose
-    // alignment failed).
+}
+
+/// Step 4: the box of the aligned tracklet in the reference's object frame, bounded by the own
+/// extents of the instances the aggregate holds ([`InstanceBounds`]): from the aggregate and the
+/// aligned instances' extremes with `instance_face_quantile` ([`fit_to_instances`]), else from
+/// the aggregate alone ([`fit_aggregate`]). `None` when no box fits.
+fn fit_tracklet_box(
+    instances: &[(usize, Instance)],
+    alignment: &Alignment,
+    params: &RefineParams,
+) -> Option<AggregateBox> {
     let own: Vec<OwnExtents> = instances
         .iter()
-        .zip(&aligned)
+        .zip(&alignment.aligned)
         .filter(|(_, a)| **a)
         .filter_map(|((_, inst), _)| inst.own_extents(params))
         .collect();
     let bounds = Some(InstanceBounds::of(&own, params));
-    let fitted = match params.instance_face_quantile {
+    let faces = FaceParams::of(params);
+    match params.instance_face_quantile {
         Some(q) => {
-            let in_ref: Vec<Vec<[f32; 3]>> = instances
-                .iter()
-                .zip(&ref_from_object)
-                .zip(&aligned)
-                .filter(|(_, a)| **a)
-                .map(|(((_, inst), ro), _)| {
-                    inst.local
-                        .iter()
-                        .map(|p| {
-                            let q = ro.apply([f64::from(p[0]), f64::from(p[1])]);
-                            [q[0] as f32, q[1] as f32, p[2]]
-                        })
-                        .collect()
-                })
-                .collect();
-            fit_to_instances(&agg, &in_ref, &FaceParams::of(params), q, bounds)
+            let in_ref = alignment.aligned_points(instances);
+            fit_to_instances(&alignment.aggregate, &in_ref, &faces, q, bounds)
         }
-        None => fit_aggregate(&agg, &FaceParams::of(params), 0, bounds),
-    };
-    let Some(fitted) = fitted else {
-        return Ok(None);
-    };
-    let size = fitted.size_lwh_m;
+        None => fit_aggregate(&alignment.aggregate, &faces, 0, bounds),
+    }
+}
 
-    // 4. Per instance pose with the size fixed.
+/// Step 5: one slot per tracklet entry; each matched one gets its instance's pose of the
+/// fixed-size box `fitted` ([`instance_box_pose`], re-solved on its points with `resolve_pose`),
+/// its yaw aligned to the track's, and the box centre half the box's height above the
+/// instance's ground. Coasting entries keep the track's centre height and velocity, no pose.
+fn fixed_size_poses(
+    t: &Tracklet,
+    instances: &[(usize, Instance)],
+    alignment: &Alignment,
+    fitted: &AggregateBox,
+    params: &RefineParams,
+) -> Vec<Slot> {
     let mut slots: Vec<Slot> = t
         .entries
         .iter()
@@ -297,75 +441,94 @@ fn refine_tracklet(
     for (i, (k, inst)) in instances.iter().enumerate() {
         let mut pose = instance_box_pose(
             inst,
-            ref_from_object[i],
-            &fitted,
+            alignment.ref_from_object[i],
+            fitted,
             params.resolve_pose,
             &params.pose,
         );
         pose.yaw_rad = align_yaw(pose.yaw_rad, t.entries[*k].bbox.yaw_rad);
         slots[*k].pose = Some(pose);
-        slots[*k].z_m = inst.ground_z_m + 0.5 * size[2];
+        slots[*k].z_m = inst.ground_z_m + 0.5 * fitted.size_lwh_m[2];
         slots[*k].num_points = inst.num_points;
     }
+    slots
+}
 
-    // 5. Velocity from the refined centres: a robust line through each frame's neighbours. A
-    // centre far off that line (ICP slid a partly seen instance along the object) moves onto it.
-    if let VelocitySource::Centred { half_window } = params.velocity {
-        let matched: Vec<(usize, Pose2, f64)> = slots
-            .iter()
-            .enumerate()
-            .filter_map(|(k, s)| s.pose.map(|p| (k, p, s.stamp_ns as f64 / NS_PER_S)))
-            .collect();
-        let lines: Vec<Option<LocalLine>> = slots
-            .iter()
-            .enumerate()
-            .map(|(k, slot)| {
-                let near: Vec<&(usize, Pose2, f64)> = matched
-                    .iter()
-                    .filter(|m| m.0.abs_diff(k) <= half_window)
-                    .collect();
-                let ts: Vec<f64> = near.iter().map(|m| m.2).collect();
-                let xy: Vec<[f64; 2]> = near.iter().map(|m| [m.1.x_m, m.1.y_m]).collect();
-                let (velocity_mps, centre_m) =
-                    theil_sen_xy(&ts, &xy, slot.stamp_ns as f64 / NS_PER_S)?;
-                Some(LocalLine {
-                    velocity_mps,
-                    centre_m,
-                    support: near.len(),
-                })
-            })
-            .collect();
-        for (slot, line) in slots.iter_mut().zip(lines) {
-            let Some(LocalLine {
+/// Step 6 ([`VelocitySource::Centred`]): each slot's velocity is the slope of the Theil-Sen line
+/// ([`theil_sen_xy`]) through the refined centres within `half_window` entries of it, at its
+/// stamp. With `trajectory_outlier_m`, a centre farther than that from its line (ICP slid a
+/// partly seen instance along the object), with at least `half_window + 2` centres supporting
+/// the line, moves onto it. Slots without two distinct neighbouring times keep their velocity.
+fn centred_velocities(slots: &mut [Slot], half_window: usize, trajectory_outlier_m: Option<f64>) {
+    let matched: Vec<(usize, Pose2, f64)> = slots
+        .iter()
+        .enumerate()
+        .filter_map(|(k, s)| s.pose.map(|p| (k, p, s.stamp_ns as f64 / NS_PER_S)))
+        .collect();
+    let lines: Vec<Option<LocalLine>> = slots
+        .iter()
+        .enumerate()
+        .map(|(k, slot)| {
+            let near: Vec<&(usize, Pose2, f64)> = matched
+                .iter()
+                .filter(|m| m.0.abs_diff(k) <= half_window)
+                .collect();
+            let ts: Vec<f64> = near.iter().map(|m| m.2).collect();
+            let xy: Vec<[f64; 2]> = near.iter().map(|m| [m.1.x_m, m.1.y_m]).collect();
+            let (velocity_mps, centre_m) = theil_sen_xy(&ts, &xy, slot.stamp_ns as f64 / NS_PER_S)?;
+            Some(LocalLine {
                 velocity_mps,
-                centre_m: centre,
-                support,
-            }) = line
-            else {
-                continue;
-            };
-            slot.velocity_mps = velocity_mps;
-            if let (Some(max_m), Some(pose)) = (params.trajectory_outlier_m, slot.pose.as_mut())
-                && support >= half_window + 2
-                && (pose.x_m - centre[0]).hypot(pose.y_m - centre[1]) > max_m
-            {
-                pose.x_m = centre[0];
-                pose.y_m = centre[1];
-            }
+                centre_m,
+                support: near.len(),
+            })
+        })
+        .collect();
+    for (slot, line) in slots.iter_mut().zip(lines) {
+        let Some(LocalLine {
+            velocity_mps,
+            centre_m: centre,
+            support,
+        }) = line
+        else {
+            continue;
+        };
+        slot.velocity_mps = velocity_mps;
+        if let (Some(max_m), Some(pose)) = (trajectory_outlier_m, slot.pose.as_mut())
+            && support >= half_window + 2
+            && (pose.x_m - centre[0]).hypot(pose.y_m - centre[1]) > max_m
+        {
+            pose.x_m = centre[0];
+            pose.y_m = centre[1];
         }
     }
+}
 
-    // 6. Heading: along the motion where the object moves, carried to its slow frames.
-    // Only sustained motion counts: a parked car whose re-solved poses jump while something
-    // passes in front of it gets a few fast frames, which must not turn it around.
+/// What [`orient_headings`] learnt of the tracklet's motion.
+#[derive(Debug, Clone, Copy)]
+struct Heading {
+    /// The heading follows sustained motion somewhere (otherwise it is known modulo pi only).
+    resolved: bool,
+    /// The object moves at `stationary_speed_mps` or faster for `heading_min_moving_frames`
+    /// consecutive frames somewhere (a stopped, not a parked, vehicle when it stands).
+    has_moved: bool,
+}
+
+/// Step 7: each pose's yaw is turned by pi where needed to point along the velocity of the
+/// nearest frame in sustained motion (`heading_min_speed_mps` for `heading_min_moving_frames`
+/// consecutive frames: a parked car whose re-solved poses jump while something passes in front
+/// of it gets a few fast frames, which must not turn it around). Without sustained motion the
+/// heading is known modulo pi only, and each frame follows the mean direction of the last
+/// `HEADING_MEMORY` frames before it, so the direction is the same all along the tracklet (a yaw
+/// near +-pi/2 wrapped into (-pi/2, pi/2] would flip between frames) and one frame whose fit is
+/// off by a right angle does not turn the rest. Yaws come out in (-pi, pi].
+fn orient_headings(slots: &mut [Slot], params: &RefineParams) -> Heading {
     let sustained = sustained_runs(
-        &slots,
+        slots,
         params.heading_min_speed_mps,
         params.heading_min_moving_frames,
     );
-    // Whether the object ever moves (a stopped, not a parked, vehicle when it stands).
     let has_moved = sustained_runs(
-        &slots,
+        slots,
         params.stationary_speed_mps,
         params.heading_min_moving_frames,
     )
@@ -377,10 +540,6 @@ fn refine_tracklet(
         .map(|(k, s)| (k, s.velocity_mps[1].atan2(s.velocity_mps[0])))
         .collect();
     let resolved = !moving.is_empty();
-    // Unresolved (no sustained motion): the heading is only known modulo pi; each frame follows
-    // the mean direction of the frames before it (the last `HEADING_MEMORY`), so the direction is
-    // the same all along the tracklet (a yaw near +-pi/2 wrapped into (-pi/2, pi/2] would flip
-    // between frames) and one frame whose fit is off by a right angle does not turn the rest.
     let mut recent: VecDeque<f64> = VecDeque::with_capacity(HEADING_MEMORY);
     for (k, slot) in slots.iter_mut().enumerate() {
         let Some(pose) = slot.pose.as_mut() else {
@@ -401,12 +560,19 @@ fn refine_tracklet(
         }
         recent.push_back(pose.yaw_rad);
     }
+    Heading {
+        resolved,
+        has_moved,
+    }
+}
 
-    // 7. Stationary stretches: one pose each.
+/// The maximal runs of consecutive slots slower than `stationary_speed_mps`, in order.
+fn stationary_runs(slots: &[Slot], stationary_speed_mps: f64) -> Vec<Range<usize>> {
     let stationary: Vec<bool> = slots
         .iter()
-        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) < params.stationary_speed_mps)
+        .map(|s| s.velocity_mps[0].hypot(s.velocity_mps[1]) < stationary_speed_mps)
         .collect();
+    let mut runs = Vec::new();
     let mut k = 0;
     while k < slots.len() {
         if !stationary[k] {
@@ -417,7 +583,21 @@ fn refine_tracklet(
         while k < slots.len() && stationary[k] {
             k += 1;
         }
-        let run = start..k;
+        runs.push(start..k);
+    }
+    runs
+}
+
+/// Step 8: every stationary run ([`stationary_runs`]) of at least `min_stationary_frames` slots
+/// gets one pose for all its matched slots ([`stationary_pose`]), their mean centre height and
+/// zero velocity: a standing vehicle does not move, so the per-frame jitter of its poses is noise.
+fn merge_stationary_runs(
+    slots: &mut [Slot],
+    instances: &[(usize, Instance)],
+    size_lwh_m: [f64; 3],
+    params: &RefineParams,
+) {
+    for run in stationary_runs(slots, params.stationary_speed_mps) {
         if run.len() < params.min_stationary_frames {
             continue;
         }
@@ -426,90 +606,119 @@ fn refine_tracklet(
             .filter(|(e, _)| run.contains(e))
             .map(|(e, inst)| (*e, inst))
             .collect();
-        let Some(first) = members.first().and_then(|(e, _)| slots[*e].pose) else {
+        let Some((pose, z_m)) = stationary_pose(slots, &members, size_lwh_m, params) else {
             continue;
         };
-        let n = members.len() as f64;
-        let (mut cx, mut cy, mut cz, mut sy, mut cyaw) = (0.0, 0.0, 0.0, 0.0, 0.0);
-        for (e, _) in &members {
-            if let Some(p) = slots[*e].pose {
-                cx += p.x_m / n;
-                cy += p.y_m / n;
-                // Mean direction modulo pi (doubled angles), aligned back to the first's.
-                sy += (2.0 * p.yaw_rad).sin();
-                cyaw += (2.0 * p.yaw_rad).cos();
-            }
-            cz += slots[*e].z_m / n;
-        }
-        let mean_yaw = align_yaw(0.5 * sy.atan2(cyaw), first.yaw_rad);
-        let mut pose = Pose2::new(cx, cy, mean_yaw);
-        if params.resolve_pose {
-            // All the points, not only those at the side heights as per instance: on the
-            // crossing with seed 3 a stopped van's pooled fit on its side heights slid 0.38 m.
-            let pts: Vec<[f64; 2]> = members
-                .iter()
-                .flat_map(|(_, inst)| inst.bev_site.iter().copied())
-                .collect();
-            let pts = stride_subsample(&pts, params.pose.max_points * 2);
-            let fit = fit_fixed_size_pose(&pts, size[0], size[1], pose, &params.pose);
-            if fit.inlier_fraction >= 0.3
-                && (fit.pose.x_m - cx).hypot(fit.pose.y_m - cy) < 0.5 * size[0]
-            {
-                pose = fit.pose;
-                pose.yaw_rad = align_yaw(pose.yaw_rad, mean_yaw);
-            }
-        }
-        pose.yaw_rad = wrap_pi(pose.yaw_rad);
         for e in run {
             if slots[e].pose.is_some() {
                 slots[e].pose = Some(pose);
-                slots[e].z_m = cz;
+                slots[e].z_m = z_m;
                 slots[e].velocity_mps = [0.0, 0.0];
             }
         }
     }
+}
 
-    // 8. Coasting frames: interpolated between the neighbouring refined poses.
-    if params.fill_coasting {
-        let matched: Vec<usize> = (0..slots.len())
-            .filter(|&k| slots[k].pose.is_some())
+/// The one pose (yaw in (-pi, pi]) and centre height (metres) of a stationary run's `members`
+/// (`(entry index, instance)`): the mean centre, the mean direction modulo pi aligned to the first
+/// member's yaw, and the mean height. With `resolve_pose` the pose is re-solved on all the
+/// members' points together (not only those at the side heights as per instance: a pooled fit
+/// on the side heights alone can slide along a stopped vehicle), kept when at least 30 % of the
+/// points are inliers and it stays within half the box's length. `None` when the first member
+/// has no pose.
+fn stationary_pose(
+    slots: &[Slot],
+    members: &[(usize, &Instance)],
+    size_lwh_m: [f64; 3],
+    params: &RefineParams,
+) -> Option<(Pose2, f64)> {
+    let first = members.first().and_then(|(e, _)| slots[*e].pose)?;
+    let n = members.len() as f64;
+    let (mut cx, mut cy, mut cz, mut sy, mut cyaw) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (e, _) in members {
+        if let Some(p) = slots[*e].pose {
+            cx += p.x_m / n;
+            cy += p.y_m / n;
+            // Mean direction modulo pi (doubled angles), aligned back to the first's.
+            sy += (2.0 * p.yaw_rad).sin();
+            cyaw += (2.0 * p.yaw_rad).cos();
+        }
+        cz += slots[*e].z_m / n;
+    }
+    let mean_yaw = align_yaw(0.5 * sy.atan2(cyaw), first.yaw_rad);
+    let mut pose = Pose2::new(cx, cy, mean_yaw);
+    if params.resolve_pose {
+        let pts: Vec<[f64; 2]> = members
+            .iter()
+            .flat_map(|(_, inst)| inst.bev_site.iter().copied())
             .collect();
-        for pair in matched.windows(2) {
-            let (a, b) = (pair[0], pair[1]);
-            let (Some(pa), Some(pb)) = (slots[a].pose, slots[b].pose) else {
-                continue;
-            };
-            let (sa, sb) = (slots[a], slots[b]);
-            let span = (sb.stamp_ns - sa.stamp_ns) as f64;
-            for slot in slots.iter_mut().take(b).skip(a + 1) {
-                let w = if span > 0.0 {
-                    (slot.stamp_ns - sa.stamp_ns) as f64 / span
-                } else {
-                    0.5
-                };
-                let dyaw = wrap_pi(pb.yaw_rad - pa.yaw_rad);
-                let yaw = wrap_pi(pa.yaw_rad + w * dyaw);
-                slot.pose = Some(Pose2::new(
-                    pa.x_m + w * (pb.x_m - pa.x_m),
-                    pa.y_m + w * (pb.y_m - pa.y_m),
-                    yaw,
-                ));
-                slot.z_m = sa.z_m + w * (sb.z_m - sa.z_m);
-                slot.velocity_mps = [
-                    sa.velocity_mps[0] + w * (sb.velocity_mps[0] - sa.velocity_mps[0]),
-                    sa.velocity_mps[1] + w * (sb.velocity_mps[1] - sa.velocity_mps[1]),
-                ];
-                slot.interpolated = true;
-            }
+        let pts = stride_subsample(&pts, params.pose.max_points * 2);
+        let fit = fit_fixed_size_pose(&pts, size_lwh_m[0], size_lwh_m[1], pose, &params.pose);
+        if fit.inlier_fraction >= 0.3
+            && (fit.pose.x_m - cx).hypot(fit.pose.y_m - cy) < 0.5 * size_lwh_m[0]
+        {
+            pose = fit.pose;
+            pose.yaw_rad = align_yaw(pose.yaw_rad, mean_yaw);
         }
     }
+    pose.yaw_rad = wrap_pi(pose.yaw_rad);
+    Some((pose, cz))
+}
 
-    // 9. Score and boxes.
-    let n_aligned = aligned.iter().filter(|a| **a).count();
+/// Step 9 (`fill_coasting`): the slots between two posed slots get poses, centre heights and
+/// velocities interpolated linearly in time between them (the yaw along the shorter turn), and
+/// are marked interpolated; at the midpoint when the two share a stamp.
+fn interpolate_coasting(slots: &mut [Slot]) {
+    let matched: Vec<usize> = (0..slots.len())
+        .filter(|&k| slots[k].pose.is_some())
+        .collect();
+    for pair in matched.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        let (Some(pa), Some(pb)) = (slots[a].pose, slots[b].pose) else {
+            continue;
+        };
+        let (sa, sb) = (slots[a], slots[b]);
+        let span = (sb.stamp_ns - sa.stamp_ns) as f64;
+        for slot in slots.iter_mut().take(b).skip(a + 1) {
+            let w = if span > 0.0 {
+                (slot.stamp_ns - sa.stamp_ns) as f64 / span
+            } else {
+                0.5
+            };
+            let dyaw = wrap_pi(pb.yaw_rad - pa.yaw_rad);
+            let yaw = wrap_pi(pa.yaw_rad + w * dyaw);
+            slot.pose = Some(Pose2::new(
+                pa.x_m + w * (pb.x_m - pa.x_m),
+                pa.y_m + w * (pb.y_m - pa.y_m),
+                yaw,
+            ));
+            slot.z_m = sa.z_m + w * (sb.z_m - sa.z_m);
+            slot.velocity_mps = [
+                sa.velocity_mps[0] + w * (sb.velocity_mps[0] - sa.velocity_mps[0]),
+                sa.velocity_mps[1] + w * (sb.velocity_mps[1] - sa.velocity_mps[1]),
+            ];
+            slot.interpolated = true;
+        }
+    }
+}
+
+/// Step 10: the refined track. Its score ([`tracklet_score`]) weighs the tracklet's score and
+/// hits by the share of instances the aggregate holds; interpolated boxes get it times
+/// `interpolated_score_factor`. One box (of size `size_lwh_m`, metres) per posed slot.
+fn refined_track(
+    t: &Tracklet,
+    slots: &[Slot],
+    alignment: &Alignment,
+    size_lwh_m: [f64; 3],
+    heading: Heading,
+    params: &RefineParams,
+) -> RefinedTrack {
+    let instances = alignment.aligned.len();
+    let n_aligned = alignment.aligned.iter().filter(|a| **a).count();
     let score = tracklet_score(
         t.score,
         t.hits,
-        n_aligned as f64 / instances.len() as f64,
+        n_aligned as f64 / instances as f64,
         params.score_length_scale,
     );
     let boxes = slots
@@ -520,9 +729,9 @@ fn refine_tracklet(
                 stamp_ns: s.stamp_ns,
                 track_id: t.id,
                 centre_m: [p.x_m, p.y_m, s.z_m],
-                length_m: size[0],
-                width_m: size[1],
-                height_m: size[2],
+                length_m: size_lwh_m[0],
+                width_m: size_lwh_m[1],
+                height_m: size_lwh_m[2],
                 yaw_rad: p.yaw_rad,
                 velocity_mps: s.velocity_mps,
                 score: if s.interpolated {
@@ -534,20 +743,20 @@ fn refine_tracklet(
                 interpolated: s.interpolated,
                 motion: MotionState::classify(
                     s.velocity_mps[0].hypot(s.velocity_mps[1]),
-                    has_moved,
+                    heading.has_moved,
                     params.stationary_speed_mps,
                 ),
             })
         })
         .collect();
-    Ok(Some(RefinedTrack {
+    RefinedTrack {
         track_id: t.id,
-        heading_resolved: resolved,
-        size_lwh_m: size,
+        heading_resolved: heading.resolved,
+        size_lwh_m,
         score,
-        aggregate_points: agg.len(),
+        aggregate_points: alignment.aggregate.len(),
         aligned_instances: n_aligned,
-        instances: instances.len(),
+        instances,
         boxes,
-    }))
+    }
 }
