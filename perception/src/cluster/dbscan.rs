@@ -101,6 +101,21 @@ pub enum ClusterError {
     TooManyPoints(usize),
 }
 
+impl ClusterError {
+    /// The variant's name, for counters and logs that must not allocate (e.g. `"InvalidEps"`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Self::InvalidEps(_) => "InvalidEps",
+            Self::InvalidMinPoints => "InvalidMinPoints",
+            Self::InvalidScale(_) => "InvalidScale",
+            Self::IndexOutOfRange { .. } => "IndexOutOfRange",
+            Self::NonFinitePoint { .. } => "NonFinitePoint",
+            Self::ExtentTooLarge { .. } => "ExtentTooLarge",
+            Self::TooManyPoints(_) => "TooManyPoints",
+        }
+    }
+}
+
 /// Result of one DBSCAN run. Every vector is indexed by position in the clustered set (the subset
 /// order, or the cloud order when no subset was given).
 #[derive(Debug, Clone, PartialEq, Eq, Default)]

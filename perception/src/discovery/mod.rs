@@ -17,6 +17,7 @@ pub mod modest;
 mod score;
 mod solidity;
 
+use std::borrow::Cow;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
@@ -137,6 +138,9 @@ pub struct FrameStats {
     /// True when scene flow was asked for and could not be computed for this frame (the window
     /// was aggregated without it).
     pub flow_failed: bool,
+    /// The kind of error ([`crate::cluster::ClusterError::kind`]) when the clustering call failed
+    /// for this frame, which then yields no objects; `None` when it ran.
+    pub clustering_error: Option<&'static str>,
 }
 
 /// BEV distance within which a point of an older window frame takes the motion of its nearest
@@ -310,329 +314,479 @@ impl Discoverer {
 
     /// Processes one frame: updates the ground model and the window, returns the objects of the
     /// aggregated window (sorted by descending score, ties by position) and the frame's counters.
+    ///
+    /// The steps: the frame's points inside the ROI ([`Self::roi_points`]); the ground model
+    /// updated with them and the ground this frame is judged against ([`frame_ground`]); its
+    /// non-ground points below the height cap ([`non_ground_points`]), marked where rays see
+    /// through ([`mark_see_through`]); the window advanced, scene-flow aligned where configured
+    /// ([`advance_window`]); the window aggregated ([`aggregate_window`]); clusters found and
+    /// judged ([`find_objects`] with a [`ClusterJudge`]); pieces of one vehicle reassembled
+    /// ([`reassemble`]); objects built and scored ([`discovered_objects`]).
     pub fn process(&mut self, frame: &SyncFrame) -> (Vec<DiscoveredObject>, FrameStats) {
         let mut stats = FrameStats::default();
         let (xyz, sensor, time_s) = self.roi_points(frame);
         stats.roi_points = xyz.len() as u32;
         self.ground.update(&xyz);
-        // The learned model, or (before it has seen enough frames) a model of this frame alone.
-        let fallback;
-        let ground = if self.ground.is_learned() {
-            stats.learned_ground = true;
-            &self.ground
-        } else {
-            fallback = GroundModel::from_single_frame(self.params.ground.clone(), &xyz)
-                .unwrap_or_else(|_| self.ground.clone());
-            &fallback
-        };
-        let tol = ground.params().ground_tolerance_m;
-        let cap = self.params.max_object_height_m;
-        let mut kept = WindowFrame {
-            stamp_ns: frame.stamp_ns,
-            xyz: Vec::new(),
-            time_s: Vec::new(),
-            velocity_mps: Vec::new(),
-            sensor: Vec::new(),
-            not_solid: Vec::new(),
-        };
-        for ((p, s), t) in xyz.iter().zip(&sensor).zip(&time_s) {
-            let Some(g) = ground.height_at(p[0], p[1]) else {
-                continue;
-            };
-            let dz = p[2] - g;
-            if dz < tol {
-                stats.ground_points += 1;
-            } else if dz <= cap {
-                kept.xyz.push(*p);
-                kept.sensor.push(*s);
-                kept.time_s.push(*t);
-            }
-        }
-        let sol = &self.params.solidity;
-        if sol.max_see_through_share < 1.0 {
-            let low = LowestPointMap::build(&kept.xyz, sol.cell_m);
-            let origins: Vec<Option<[f32; 3]>> = kept
-                .sensor
-                .iter()
-                .map(|&s| {
-                    frame
-                        .clouds
-                        .iter()
-                        .find(|c| c.sensor == s)
-                        .and_then(|c| c.origin_site)
-                })
-                .collect();
-            kept.not_solid = low.mark(&kept.xyz, &origins, sol);
-        }
-        let window_frames = self.params.window_frames.max(1);
-        if let Some(fp) = &self.params.flow
-            && window_frames > 1
-        {
-            stats.flow_failed = !align_window(&mut self.window, &mut kept, fp, window_frames);
-        }
-        self.window.push_front(kept);
-        self.window.truncate(window_frames);
+        stats.learned_ground = self.ground.is_learned();
+        let ground = frame_ground(&self.ground, &self.params.ground, &xyz);
+        let (mut kept, ground_points) = non_ground_points(
+            &ground,
+            self.params.max_object_height_m,
+            frame.stamp_ns,
+            (&xyz, &sensor, &time_s),
+        );
+        stats.ground_points = ground_points;
+        mark_see_through(&mut kept, frame, &self.params.solidity);
+        stats.flow_failed = !advance_window(&mut self.window, kept, &self.params);
 
-        // Aggregate the window: as it is, or (scene flow) with every frame on the current frame's
-        // time and each point with a velocity deskewed to its frame's stamp (`p - v t`, in BEV).
-        let mut agg: Vec<[f32; 3]> = Vec::new();
-        let mut tag: Vec<(u8, u8)> = Vec::new();
-        let mut not_solid: Vec<bool> = Vec::new();
-        let mut agg_time_s: Vec<f32> = Vec::new();
-        let flow_aligned = self.params.flow.is_some();
-        for (age, wf) in self.window.iter().enumerate() {
-            if flow_aligned && wf.velocity_mps.len() == wf.xyz.len() {
-                // In BEV: vehicles move on the ground, and the flow's vertical part is mostly the
-                // roll/pitch noise of its ICP.
-                for ((p, v), t) in wf.xyz.iter().zip(&wf.velocity_mps).zip(&wf.time_s) {
-                    agg.push([p[0] - v[0] * t, p[1] - v[1] * t, p[2]]);
-                }
-                agg_time_s.extend(std::iter::repeat_n(0.0, wf.xyz.len()));
-            } else {
-                agg.extend_from_slice(&wf.xyz);
-                // Relative to the current frame; frames moved by scene flow are on its time already.
-                let shift_s = if flow_aligned {
-                    0.0
-                } else {
-                    ((wf.stamp_ns - frame.stamp_ns) as f64 * 1e-9) as f32
-                };
-                agg_time_s.extend(wf.time_s.iter().map(|t| t + shift_s));
-            }
-            tag.extend(wf.sensor.iter().map(|&s| (age as u8, s)));
-            if wf.not_solid.len() == wf.xyz.len() {
-                not_solid.extend_from_slice(&wf.not_solid);
-            } else {
-                not_solid.extend(std::iter::repeat_n(false, wf.xyz.len()));
-            }
-        }
-        stats.window_points = agg.len() as u32;
-        let ground_at = |c: &[f64; 3]| ground.height_at(c[0] as f32, c[1] as f32).map(f64::from);
-        // Fits one cluster's box before the dimension filter: `Err(Discard)` for a see-through
-        // structure (its fragments must not come back at a finer scale), `Err(Retry)` for anything
-        // else that cannot be a vehicle.
-        let fit_box = |idx: &[u32]| -> Result<FittedBox, Verdict> {
-            let f = &self.params.filter;
-            if idx.len() < f.min_points || idx.len() > f.max_points {
-                return Err(Verdict::Retry);
-            }
-            let (mut cx, mut cy) = (0.0_f64, 0.0_f64);
-            let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-            for &i in idx {
-                let p = agg[i as usize];
-                cx += f64::from(p[0]);
-                cy += f64::from(p[1]);
-                for k in 0..3 {
-                    lo[k] = lo[k].min(p[k]);
-                    hi[k] = hi[k].max(p[k]);
-                }
-            }
-            let n = idx.len() as f64;
-            let g = ground_at(&[cx / n, cy / n, 0.0]);
-            // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
-            // bounds are at most l + w on each side; the box spans ground to top.
-            let side_limit = (f.max_length_m + f.max_width_m) as f32;
-            let top_above_ground = f64::from(hi[2]) - g.unwrap_or(f64::from(lo[2]));
-            if hi[0] - lo[0] > side_limit
-                || hi[1] - lo[1] > side_limit
-                || top_above_ground > f.max_height_m
-            {
-                return Err(Verdict::Retry);
-            }
-            let sol = &self.params.solidity;
-            if sol.max_see_through_share < 1.0 {
-                let through = idx.iter().filter(|&&i| not_solid[i as usize]).count();
-                if through as f32 > sol.max_see_through_share * idx.len() as f32 {
-                    return Err(Verdict::Discard);
-                }
-            }
-            fit_l_shape(&agg, idx, g, &self.params.lshape).map_err(|_| Verdict::Retry)
+        let agg = aggregate_window(&self.window, self.params.flow.is_some(), frame.stamp_ns);
+        stats.window_points = agg.xyz.len() as u32;
+        let judge = ClusterJudge {
+            params: &self.params,
+            agg: &agg,
+            ground: &ground,
         };
-        // A fitted box that passes the dimension filter.
-        let fit = |idx: &[u32]| -> Option<FittedBox> {
-            let b = fit_box(idx).ok()?;
-            self.params.filter.check(&b, idx.len()).is_ok().then_some(b)
-        };
-        // Judges one cluster: its box when it passes the filter, or its two rigid parts when it
-        // is an articulated vehicle whose parts both do. The split is tried before the filter,
-        // since a tractor and trailer together may be longer than any rigid vehicle.
-        let judge = |idx: &[u32]| -> (Verdict, Vec<(Vec<u32>, FittedBox)>) {
-            let b = match fit_box(idx) {
-                Ok(b) => b,
-                Err(verdict) => return (verdict, Vec::new()),
-            };
-            if let Some((a, c)) = split_articulated(&agg, idx, &b, &self.params.articulation)
-                && let (Some(ba), Some(bc)) = (fit(&a), fit(&c))
-            {
-                return (Verdict::Accept, vec![(a, ba), (c, bc)]);
-            }
-            match self.params.filter.check(&b, idx.len()) {
-                Ok(()) => (Verdict::Accept, vec![(idx.to_vec(), b)]),
-                Err(_) => (Verdict::Retry, Vec::new()),
-            }
-        };
-        let mut found: Vec<(Vec<u32>, FittedBox)> = Vec::new();
-        match self.params.clusterer {
-            Clusterer::MultiScale => {
-                let mut clusters = 0_u32;
-                let res = multi_scale_clusters(&agg, None, &self.params.multi_scale, |idx, _| {
-                    clusters += 1;
-                    let (verdict, parts) = judge(idx);
-                    found.extend(parts);
-                    verdict
-                });
-                stats.clusters = clusters;
-                if res.is_err() {
-                    found.clear();
-                }
-            }
-            Clusterer::SingleScale => {
-                if let Ok(c) = dbscan(&agg, None, &self.params.single_scale, 1.0) {
-                    let members = c.members();
-                    stats.clusters = members.len() as u32;
-                    let pp = self.traversals.as_ref().map(|t| t.pp_scores(&agg));
-                    for m in members {
-                        if let Some(pp) = &pp {
-                            let cluster_pp: Vec<f32> = m.iter().map(|&i| pp[i as usize]).collect();
-                            if !self.pp.keeps_cluster(&cluster_pp) {
-                                continue;
-                            }
-                        }
-                        found.extend(judge(&m).1);
-                    }
-                }
-            }
-        }
-        // Reassembly of vehicles clustered in pieces. Two overlapping boxes whose points share a
-        // height band (at a fine scale a dense window can cut a trailer into its side wall and its
-        // front) become one when their union fits as a vehicle. Two boxes end to end may be one articulated vehicle cut
-        // elsewhere than at its hitch (a cab alone, its chassis with the trailer): their union is
-        // re-cut at its valley. Each change is kept only when every new part fits as a vehicle.
-        let art = &self.params.articulation;
-        let mut budget = 4 * found.len();
-        'reassemble: while budget > 0 {
-            budget -= 1;
-            for i in 0..found.len() {
-                for j in i + 1..found.len() {
-                    let (a, b) = (&found[i].1, &found[j].1);
-                    let (ra, rb) = (rotated_of(a), rotated_of(b));
-                    let overlap = bev_intersection_area_m2(&ra, &rb)
-                        / ra.bev_area_m2().min(rb.bev_area_m2()).max(1e-6);
-                    // Pieces of one body share a height band; a crown above a car does not.
-                    let z_range = |idx: &[u32]| {
-                        idx.iter()
-                            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &k| {
-                                let z = agg[k as usize][2];
-                                (lo.min(z), hi.max(z))
-                            })
-                    };
-                    let overlapping = overlap >= MERGE_MIN_OVERLAP && {
-                        let (za, zb) = (z_range(&found[i].0), z_range(&found[j].0));
-                        za.1.min(zb.1) - za.0.max(zb.0) >= MERGE_MIN_Z_OVERLAP_M
-                    };
-                    let chained = a.length_m + b.length_m > art.min_length_m
-                        && end_to_end(
-                            a,
-                            b,
-                            REJOIN_MAX_YAW_DIFF_RAD,
-                            REJOIN_MAX_LATERAL_M,
-                            REJOIN_MAX_GAP_M,
-                        );
-                    if !overlapping && !chained {
-                        continue;
-                    }
-                    let mut union = found[i].0.clone();
-                    union.extend_from_slice(&found[j].0);
-                    union.sort_unstable();
-                    let Ok(ub) = fit_box(&union) else { continue };
-                    let parts = if let Some((p, q)) = split_articulated(&agg, &union, &ub, art)
-                        && let (Some(bp), Some(bq)) = (fit(&p), fit(&q))
-                    {
-                        vec![(p, bp), (q, bq)]
-                    } else if overlapping && self.params.filter.check(&ub, union.len()).is_ok() {
-                        vec![(union, ub)]
-                    } else {
-                        continue;
-                    };
-                    let sorted = |v: &[u32]| {
-                        let mut v = v.to_vec();
-                        v.sort_unstable();
-                        v
-                    };
-                    if parts.len() == 2
-                        && parts[0].0 == sorted(&found[i].0)
-                        && parts[1].0 == sorted(&found[j].0)
-                    {
-                        continue;
-                    }
-                    let mut parts = parts.into_iter();
-                    if let Some(p) = parts.next() {
-                        found[i] = p;
-                    }
-                    match parts.next() {
-                        Some(q) => found[j] = q,
-                        None => {
-                            found.remove(j);
-                        }
-                    }
-                    continue 'reassemble;
-                }
-            }
-            break;
-        }
-        let window_len = self.window.len() as u32;
-        let mut objects: Vec<DiscoveredObject> = found
-            .into_iter()
-            .map(|(idx, fitted)| {
-                let mut sources: Vec<PointSource> = Vec::new();
-                let mut pts = Vec::with_capacity(idx.len());
-                let mut src_sorted: Vec<(u8, u8)> = idx.iter().map(|&i| tag[i as usize]).collect();
-                src_sorted.sort_unstable();
-                for s in src_sorted {
-                    match sources.last_mut() {
-                        Some(last) if (last.0, last.1) == s => last.2 += 1,
-                        _ => sources.push((s.0, s.1, 1)),
-                    }
-                }
-                let mut times = Vec::with_capacity(idx.len());
-                for &i in &idx {
-                    pts.push(agg[i as usize]);
-                    times.push(agg_time_s.get(i as usize).copied().unwrap_or(0.0));
-                }
-                let mut sensors: Vec<u8> = sources.iter().map(|s| s.1).collect();
-                sensors.sort_unstable();
-                sensors.dedup();
-                let mut frames: Vec<u8> = sources.iter().map(|s| s.0).collect();
-                frames.sort_unstable();
-                frames.dedup();
-                let inputs = ScoreInputs {
-                    fitted: &fitted,
-                    points: &pts,
-                    num_sensors: sensors.len() as u32,
-                    site_sensors: self.num_sensors,
-                    num_frames: frames.len() as u32,
-                    window_frames: window_len,
-                };
-                DiscoveredObject {
-                    score: score(&inputs),
-                    fitted,
-                    num_points: idx.len() as u32,
-                    num_sensors: sensors.len() as u32,
-                    num_frames: frames.len() as u32,
-                    sources,
-                    points: pts,
-                    point_time_s: times,
-                }
-            })
-            .collect();
-        objects.sort_by(|a, b| {
-            b.score
-                .total_cmp(&a.score)
-                .then(a.fitted.centre[0].total_cmp(&b.fitted.centre[0]))
-                .then(a.fitted.centre[1].total_cmp(&b.fitted.centre[1]))
-        });
+        let pp = self.traversals.as_deref().map(|t| (t, &self.pp));
+        let mut found = find_objects(&judge, pp, &mut stats);
+        reassemble(&judge, &mut found);
+        let objects = discovered_objects(found, &agg, self.window.len() as u32, self.num_sensors);
         stats.objects = objects.len() as u32;
         (objects, stats)
     }
+}
+
+/// The ground a frame is judged against: the learned `model` once it is learned, else (before it
+/// has seen enough frames) a model of this frame's points `xyz` alone, or the unlearned model
+/// when even that cannot be fitted.
+fn frame_ground<'a>(
+    model: &'a GroundModel,
+    params: &GroundParams,
+    xyz: &[[f32; 3]],
+) -> Cow<'a, GroundModel> {
+    if model.is_learned() {
+        Cow::Borrowed(model)
+    } else {
+        Cow::Owned(
+            GroundModel::from_single_frame(params.clone(), xyz).unwrap_or_else(|_| model.clone()),
+        )
+    }
+}
+
+/// The window frame of the ROI points `(xyz, sensor, time_s)` (site frame, metres; sensor index;
+/// capture time after `stamp_ns`, seconds) at least `ground_tolerance_m` above `ground` and at
+/// most `max_object_height_m` above it (tree crowns and facades above are ignored), and the
+/// count of ground points (less than `ground_tolerance_m` above it). Points where the ground is
+/// unknown are neither.
+fn non_ground_points(
+    ground: &GroundModel,
+    max_object_height_m: f32,
+    stamp_ns: i64,
+    (xyz, sensor, time_s): (&[[f32; 3]], &[u8], &[f32]),
+) -> (WindowFrame, u32) {
+    let tol = ground.params().ground_tolerance_m;
+    let mut ground_points = 0;
+    let mut kept = WindowFrame {
+        stamp_ns,
+        xyz: Vec::new(),
+        time_s: Vec::new(),
+        velocity_mps: Vec::new(),
+        sensor: Vec::new(),
+        not_solid: Vec::new(),
+    };
+    for ((p, s), t) in xyz.iter().zip(sensor).zip(time_s) {
+        let Some(g) = ground.height_at(p[0], p[1]) else {
+            continue;
+        };
+        let dz = p[2] - g;
+        if dz < tol {
+            ground_points += 1;
+        } else if dz <= max_object_height_m {
+            kept.xyz.push(*p);
+            kept.sensor.push(*s);
+            kept.time_s.push(*t);
+        }
+    }
+    (kept, ground_points)
+}
+
+/// The solidity check's per-point marks on `kept` (`not_solid`): points a ray of their own
+/// sensor (from its origin in `frame`) passes under elsewhere, so a see-through structure can
+/// be told from a solid body. Nothing when the check is off (`max_see_through_share >= 1`).
+fn mark_see_through(kept: &mut WindowFrame, frame: &SyncFrame, sol: &SolidityParams) {
+    if sol.max_see_through_share >= 1.0 {
+        return;
+    }
+    let low = LowestPointMap::build(&kept.xyz, sol.cell_m);
+    let origins: Vec<Option<[f32; 3]>> = kept
+        .sensor
+        .iter()
+        .map(|&s| {
+            frame
+                .clouds
+                .iter()
+                .find(|c| c.sensor == s)
+                .and_then(|c| c.origin_site)
+        })
+        .collect();
+    kept.not_solid = low.mark(&kept.xyz, &origins, sol);
+}
+
+/// Pushes `kept` as the newest frame of `window` (newest first), keeping the last
+/// `window_frames` (at least 1). With scene flow and more than one window frame, the earlier
+/// frames are first moved onto `kept`'s time ([`align_window`]). Returns false when that flow
+/// failed (the window is then aggregated as it is).
+fn advance_window(
+    window: &mut VecDeque<WindowFrame>,
+    mut kept: WindowFrame,
+    params: &DiscoveryParams,
+) -> bool {
+    let window_frames = params.window_frames.max(1);
+    let mut flow_ok = true;
+    if let Some(fp) = &params.flow
+        && window_frames > 1
+    {
+        flow_ok = align_window(window, &mut kept, fp, window_frames);
+    }
+    window.push_front(kept);
+    window.truncate(window_frames);
+    flow_ok
+}
+
+/// The window's points aggregated for clustering, all vectors indexed alike.
+#[derive(Debug, Clone, Default)]
+struct Aggregate {
+    /// Site frame, metres.
+    xyz: Vec<[f32; 3]>,
+    /// `(frame age in the window, 0 = current; sensor index)`.
+    tag: Vec<(u8, u8)>,
+    /// Seen through (the solidity check; false where not checked).
+    not_solid: Vec<bool>,
+    /// Capture time relative to the current frame's stamp, seconds.
+    time_s: Vec<f32>,
+}
+
+/// The points of every window frame (newest first) in one cloud. As they are, each point's
+/// time shifted to be relative to `stamp_ns` (the current frame); or, with `flow_aligned` (every
+/// frame already on the current frame's time), each point with a velocity deskewed to its
+/// frame's stamp in BEV (`p - v t`: vehicles move on the ground, and the flow's vertical part is
+/// mostly the roll/pitch noise of its ICP), its time then 0.
+fn aggregate_window(
+    window: &VecDeque<WindowFrame>,
+    flow_aligned: bool,
+    stamp_ns: i64,
+) -> Aggregate {
+    let mut agg = Aggregate::default();
+    for (age, wf) in window.iter().enumerate() {
+        if flow_aligned && wf.velocity_mps.len() == wf.xyz.len() {
+            for ((p, v), t) in wf.xyz.iter().zip(&wf.velocity_mps).zip(&wf.time_s) {
+                agg.xyz.push([p[0] - v[0] * t, p[1] - v[1] * t, p[2]]);
+            }
+            agg.time_s.extend(std::iter::repeat_n(0.0, wf.xyz.len()));
+        } else {
+            agg.xyz.extend_from_slice(&wf.xyz);
+            // Relative to the current frame; frames moved by scene flow are on its time already.
+            let shift_s = if flow_aligned {
+                0.0
+            } else {
+                ((wf.stamp_ns - stamp_ns) as f64 * 1e-9) as f32
+            };
+            agg.time_s.extend(wf.time_s.iter().map(|t| t + shift_s));
+        }
+        agg.tag.extend(wf.sensor.iter().map(|&s| (age as u8, s)));
+        if wf.not_solid.len() == wf.xyz.len() {
+            agg.not_solid.extend_from_slice(&wf.not_solid);
+        } else {
+            agg.not_solid
+                .extend(std::iter::repeat_n(false, wf.xyz.len()));
+        }
+    }
+    agg
+}
+
+/// A cluster and its fitted box (site frame): its point indices into the [`Aggregate`].
+type Found = (Vec<u32>, FittedBox);
+
+/// Judges clusters of the aggregate: fits their boxes and applies the vehicle filters.
+struct ClusterJudge<'a> {
+    params: &'a DiscoveryParams,
+    agg: &'a Aggregate,
+    /// The ground the frame is judged against (the box bottoms).
+    ground: &'a GroundModel,
+}
+
+impl ClusterJudge<'_> {
+    /// The ground height under a BEV position, metres.
+    fn ground_at(&self, c: &[f64; 3]) -> Option<f64> {
+        self.ground
+            .height_at(c[0] as f32, c[1] as f32)
+            .map(f64::from)
+    }
+
+    /// Fits one cluster's box (points `idx`) before the dimension filter: `Err(Discard)` for a
+    /// see-through structure (its fragments must not come back at a finer scale), `Err(Retry)`
+    /// for anything else that cannot be a vehicle (too few or too many points, a bounding box
+    /// larger than any vehicle's, no L-shape fit).
+    fn fit_box(&self, idx: &[u32]) -> Result<FittedBox, Verdict> {
+        let f = &self.params.filter;
+        if idx.len() < f.min_points || idx.len() > f.max_points {
+            return Err(Verdict::Retry);
+        }
+        let agg = &self.agg.xyz;
+        let (mut cx, mut cy) = (0.0_f64, 0.0_f64);
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for &i in idx {
+            let p = agg[i as usize];
+            cx += f64::from(p[0]);
+            cy += f64::from(p[1]);
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        let n = idx.len() as f64;
+        let g = self.ground_at(&[cx / n, cy / n, 0.0]);
+        // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
+        // bounds are at most l + w on each side; the box spans ground to top.
+        let side_limit = (f.max_length_m + f.max_width_m) as f32;
+        let top_above_ground = f64::from(hi[2]) - g.unwrap_or(f64::from(lo[2]));
+        if hi[0] - lo[0] > side_limit
+            || hi[1] - lo[1] > side_limit
+            || top_above_ground > f.max_height_m
+        {
+            return Err(Verdict::Retry);
+        }
+        let sol = &self.params.solidity;
+        if sol.max_see_through_share < 1.0 {
+            let through = idx
+                .iter()
+                .filter(|&&i| self.agg.not_solid[i as usize])
+                .count();
+            if through as f32 > sol.max_see_through_share * idx.len() as f32 {
+                return Err(Verdict::Discard);
+            }
+        }
+        fit_l_shape(agg, idx, g, &self.params.lshape).map_err(|_| Verdict::Retry)
+    }
+
+    /// A fitted box of `idx` that passes the dimension filter.
+    fn fit(&self, idx: &[u32]) -> Option<FittedBox> {
+        let b = self.fit_box(idx).ok()?;
+        self.params.filter.check(&b, idx.len()).is_ok().then_some(b)
+    }
+
+    /// Judges one cluster: its box when it passes the filter, or its two rigid parts when it is
+    /// an articulated vehicle whose parts both do. The split is tried before the filter, since a
+    /// tractor and trailer together may be longer than any rigid vehicle.
+    fn judge(&self, idx: &[u32]) -> (Verdict, Vec<Found>) {
+        let b = match self.fit_box(idx) {
+            Ok(b) => b,
+            Err(verdict) => return (verdict, Vec::new()),
+        };
+        if let Some((a, c)) = split_articulated(&self.agg.xyz, idx, &b, &self.params.articulation)
+            && let (Some(ba), Some(bc)) = (self.fit(&a), self.fit(&c))
+        {
+            return (Verdict::Accept, vec![(a, ba), (c, bc)]);
+        }
+        match self.params.filter.check(&b, idx.len()) {
+            Ok(()) => (Verdict::Accept, vec![(idx.to_vec(), b)]),
+            Err(_) => (Verdict::Retry, Vec::new()),
+        }
+    }
+}
+
+/// The accepted clusters of the aggregate with their boxes, by the configured clusterer:
+/// multi-scale clustering with `judge` deciding each cluster, or one DBSCAN radius with every
+/// cluster judged (the baselines), MODEST's persistence prior `pp` (past traversals and their
+/// test) first dropping clusters that are not ephemeral. Sets `stats.clusters`; a clustering
+/// call that fails yields no objects and is recorded in `stats.clustering_error`.
+fn find_objects(
+    judge: &ClusterJudge<'_>,
+    pp: Option<(&modest::Traversals, &modest::PpParams)>,
+    stats: &mut FrameStats,
+) -> Vec<Found> {
+    let params = judge.params;
+    let agg = &judge.agg.xyz;
+    let mut found: Vec<Found> = Vec::new();
+    match params.clusterer {
+        Clusterer::MultiScale => {
+            let mut clusters = 0_u32;
+            let res = multi_scale_clusters(agg, None, &params.multi_scale, |idx, _| {
+                clusters += 1;
+                let (verdict, parts) = judge.judge(idx);
+                found.extend(parts);
+                verdict
+            });
+            stats.clusters = clusters;
+            if let Err(e) = res {
+                stats.clustering_error = Some(e.kind());
+                found.clear();
+            }
+        }
+        Clusterer::SingleScale => match dbscan(agg, None, &params.single_scale, 1.0) {
+            Ok(c) => {
+                let members = c.members();
+                stats.clusters = members.len() as u32;
+                let pp = pp.map(|(t, test)| (t.pp_scores(agg), test));
+                for m in members {
+                    if let Some((pp, test)) = &pp {
+                        let cluster_pp: Vec<f32> = m.iter().map(|&i| pp[i as usize]).collect();
+                        if !test.keeps_cluster(&cluster_pp) {
+                            continue;
+                        }
+                    }
+                    found.extend(judge.judge(&m).1);
+                }
+            }
+            Err(e) => stats.clustering_error = Some(e.kind()),
+        },
+    }
+    found
+}
+
+/// Reassembles vehicles clustered in pieces, in place. Two overlapping boxes whose points share
+/// a height band (at a fine scale a dense window can cut a trailer into its side wall and its
+/// front) become one when their union fits as a vehicle. Two boxes end to end may be one
+/// articulated vehicle cut elsewhere than at its hitch (a cab alone, its chassis with the
+/// trailer): their union is re-cut at its valley. Each change is kept only when every new part
+/// fits as a vehicle; at most `4 * found.len()` changes (the count at the start) are made.
+fn reassemble(judge: &ClusterJudge<'_>, found: &mut Vec<Found>) {
+    let agg = &judge.agg.xyz;
+    let art = &judge.params.articulation;
+    let mut budget = 4 * found.len();
+    'reassemble: while budget > 0 {
+        budget -= 1;
+        for i in 0..found.len() {
+            for j in i + 1..found.len() {
+                let (a, b) = (&found[i].1, &found[j].1);
+                let (ra, rb) = (rotated_of(a), rotated_of(b));
+                let overlap = bev_intersection_area_m2(&ra, &rb)
+                    / ra.bev_area_m2().min(rb.bev_area_m2()).max(1e-6);
+                // Pieces of one body share a height band; a crown above a car does not.
+                let z_range = |idx: &[u32]| {
+                    idx.iter()
+                        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &k| {
+                            let z = agg[k as usize][2];
+                            (lo.min(z), hi.max(z))
+                        })
+                };
+                let overlapping = overlap >= MERGE_MIN_OVERLAP && {
+                    let (za, zb) = (z_range(&found[i].0), z_range(&found[j].0));
+                    za.1.min(zb.1) - za.0.max(zb.0) >= MERGE_MIN_Z_OVERLAP_M
+                };
+                let chained = a.length_m + b.length_m > art.min_length_m
+                    && end_to_end(
+                        a,
+                        b,
+                        REJOIN_MAX_YAW_DIFF_RAD,
+                        REJOIN_MAX_LATERAL_M,
+                        REJOIN_MAX_GAP_M,
+                    );
+                if !overlapping && !chained {
+                    continue;
+                }
+                let mut union = found[i].0.clone();
+                union.extend_from_slice(&found[j].0);
+                union.sort_unstable();
+                let Ok(ub) = judge.fit_box(&union) else {
+                    continue;
+                };
+                let parts = if let Some((p, q)) = split_articulated(agg, &union, &ub, art)
+                    && let (Some(bp), Some(bq)) = (judge.fit(&p), judge.fit(&q))
+                {
+                    vec![(p, bp), (q, bq)]
+                } else if overlapping && judge.params.filter.check(&ub, union.len()).is_ok() {
+                    vec![(union, ub)]
+                } else {
+                    continue;
+                };
+                let sorted = |v: &[u32]| {
+                    let mut v = v.to_vec();
+                    v.sort_unstable();
+                    v
+                };
+                if parts.len() == 2
+                    && parts[0].0 == sorted(&found[i].0)
+                    && parts[1].0 == sorted(&found[j].0)
+                {
+                    continue;
+                }
+                let mut parts = parts.into_iter();
+                if let Some(p) = parts.next() {
+                    found[i] = p;
+                }
+                match parts.next() {
+                    Some(q) => found[j] = q,
+                    None => {
+                        found.remove(j);
+                    }
+                }
+                continue 'reassemble;
+            }
+        }
+        break;
+    }
+}
+
+/// The discovered objects of the accepted clusters: each with its points and their times, its
+/// point counts per (frame age, sensor), and its score ([`score`]) against `site_sensors` and a
+/// window of `window_frames` frames; sorted by descending score, ties by BEV position.
+fn discovered_objects(
+    found: Vec<Found>,
+    agg: &Aggregate,
+    window_frames: u32,
+    site_sensors: u32,
+) -> Vec<DiscoveredObject> {
+    let mut objects: Vec<DiscoveredObject> = found
+        .into_iter()
+        .map(|(idx, fitted)| {
+            let mut sources: Vec<PointSource> = Vec::new();
+            let mut pts = Vec::with_capacity(idx.len());
+            let mut src_sorted: Vec<(u8, u8)> = idx.iter().map(|&i| agg.tag[i as usize]).collect();
+            src_sorted.sort_unstable();
+            for s in src_sorted {
+                match sources.last_mut() {
+                    Some(last) if (last.0, last.1) == s => last.2 += 1,
+                    _ => sources.push((s.0, s.1, 1)),
+                }
+            }
+            let mut times = Vec::with_capacity(idx.len());
+            for &i in &idx {
+                pts.push(agg.xyz[i as usize]);
+                times.push(agg.time_s.get(i as usize).copied().unwrap_or(0.0));
+            }
+            let mut sensors: Vec<u8> = sources.iter().map(|s| s.1).collect();
+            sensors.sort_unstable();
+            sensors.dedup();
+            let mut frames: Vec<u8> = sources.iter().map(|s| s.0).collect();
+            frames.sort_unstable();
+            frames.dedup();
+            let inputs = ScoreInputs {
+                fitted: &fitted,
+                points: &pts,
+                num_sensors: sensors.len() as u32,
+                site_sensors,
+                num_frames: frames.len() as u32,
+                window_frames,
+            };
+            DiscoveredObject {
+                score: score(&inputs),
+                fitted,
+                num_points: idx.len() as u32,
+                num_sensors: sensors.len() as u32,
+                num_frames: frames.len() as u32,
+                sources,
+                points: pts,
+                point_time_s: times,
+            }
+        })
+        .collect();
+    objects.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then(a.fitted.centre[0].total_cmp(&b.fitted.centre[0]))
+            .then(a.fitted.centre[1].total_cmp(&b.fitted.centre[1]))
+    });
+    objects
 }
 
 #[cfg(test)]
