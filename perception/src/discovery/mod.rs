@@ -315,13 +315,13 @@ impl Discoverer {
     /// Processes one frame: updates the ground model and the window, returns the objects of the
     /// aggregated window (sorted by descending score, ties by position) and the frame's counters.
     ///
-    /// The steps: the frame's points inside the ROI ([`Self::roi_points`]); the ground model
-    /// updated with them and the ground this frame is judged against ([`frame_ground`]); its
-    /// non-ground points below the height cap ([`non_ground_points`]), marked where rays see
-    /// through ([`mark_see_through`]); the window advanced, scene-flow aligned where configured
-    /// ([`advance_window`]); the window aggregated ([`aggregate_window`]); clusters found and
-    /// judged ([`find_objects`] with a [`ClusterJudge`]); pieces of one vehicle reassembled
-    /// ([`reassemble`]); objects built and scored ([`discovered_objects`]).
+    /// The steps: the frame's points inside the ROI (`Self::roi_points`); the ground model
+    /// updated with them and the ground this frame is judged against (`frame_ground`); its
+    /// non-ground points below the height cap (`non_ground_points`), marked where rays see
+    /// through (`mark_see_through`); the window advanced, scene-flow aligned where configured
+    /// (`advance_window`); the window aggregated (`aggregate_window`); clusters found and
+    /// judged (`find_objects` with a `ClusterJudge`); pieces of one vehicle reassembled
+    /// (`reassemble`); objects built and scored (`discovered_objects`).
     pub fn process(&mut self, frame: &SyncFrame) -> (Vec<DiscoveredObject>, FrameStats) {
         let mut stats = FrameStats::default();
         let (xyz, sensor, time_s) = self.roi_points(frame);
@@ -728,7 +728,7 @@ fn reassemble(judge: &ClusterJudge<'_>, found: &mut Vec<Found>) {
 }
 
 /// The discovered objects of the accepted clusters: each with its points and their times, its
-/// point counts per (frame age, sensor), and its score ([`score`]) against `site_sensors` and a
+/// point counts per (frame age, sensor), and its score ([`score()`]) against `site_sensors` and a
 /// window of `window_frames` frames; sorted by descending score, ties by BEV position.
 fn discovered_objects(
     found: Vec<Found>,
