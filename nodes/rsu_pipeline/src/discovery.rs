@@ -9,6 +9,8 @@
 //! The same struct runs inside `rsu label` and inside the `rsu_discovery` node: time is the
 //! clouds' header stamps, never a clock.
 
+use std::collections::BTreeMap;
+
 use nalgebra::Isometry3;
 use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
@@ -149,6 +151,9 @@ pub struct DiscoveryCore {
     site_frame: String,
     /// Frame id of each sensor (its topic until a cloud has told it).
     sensor_names: Vec<String>,
+    /// Frames whose clustering call failed (they yield no objects), by error kind
+    /// ([`FrameStats::clustering_error`]).
+    clustering_errors: BTreeMap<&'static str, u64>,
 }
 
 impl DiscoveryCore {
@@ -202,6 +207,7 @@ impl DiscoveryCore {
             topics,
             max_gap_ns,
             site_frame,
+            clustering_errors: BTreeMap::new(),
         }
     }
 
@@ -229,6 +235,12 @@ impl DiscoveryCore {
     /// The sync's counters (groups, frames without each sensor, late messages).
     pub fn sync_stats(&self) -> &SyncStats {
         self.assembler.stats()
+    }
+
+    /// Frames discovered so far whose clustering call failed, by error kind (those frames have
+    /// no objects; a healthy run has none).
+    pub fn clustering_errors(&self) -> &BTreeMap<&'static str, u64> {
+        &self.clustering_errors
     }
 
     /// The site (fixed) frame the output is in.
@@ -269,6 +281,9 @@ impl DiscoveryCore {
     /// Discovers one synchronized frame (the frames [`Self::push`] completes go through here).
     pub fn discover(&mut self, frame: SyncFrame) -> DiscoveredFrame {
         let (objects, stats) = self.discoverer.process(&frame);
+        if let Some(kind) = stats.clustering_error {
+            *self.clustering_errors.entry(kind).or_default() += 1;
+        }
         let objects = ObjectFrame {
             stamp_ns: frame.stamp_ns,
             objects,

@@ -129,6 +129,8 @@ pub struct Summary {
     /// Sensor messages the sync dropped: arrived after a later frame was decided (`late`), or
     /// recorded twice (`duplicate`).
     pub sync_dropped: BTreeMap<&'static str, u64>,
+    /// Frames whose clustering call failed (labeled with no objects), by error kind.
+    pub clustering_errors: BTreeMap<&'static str, u64>,
 }
 
 impl Summary {
@@ -650,6 +652,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             .into_iter()
             .filter(|(_, c)| *c > 0)
             .collect(),
+        clustering_errors: core.clustering_errors().clone(),
     };
     tracing::info!(
         frames = summary.frames,
@@ -684,6 +687,12 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     }
     for (why, c) in &summary.dropped_frames {
         tracing::warn!(frames = c, "frames dropped: {why}");
+    }
+    for (kind, c) in &summary.clustering_errors {
+        tracing::warn!(
+            frames = c,
+            "clustering failed ({kind}): those frames have no objects"
+        );
     }
     for (t, n) in topics
         .iter()
