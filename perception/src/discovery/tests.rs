@@ -85,6 +85,7 @@ fn finds_a_car_and_a_bus_with_their_dimensions_and_drops_the_ground() {
         let (objs, stats) = d.process(&frame(1, scene(&boxes, &mut rng)));
         assert_eq!(objs.len(), 2, "{clusterer:?}: {objs:#?}");
         assert!(stats.ground_points > 35_000, "{stats:?}");
+        assert_eq!(stats.clustering_error, None);
         for &(bx, by, l, w, h, _) in &boxes {
             let o = objs
                 .iter()
@@ -107,6 +108,27 @@ fn finds_a_car_and_a_bus_with_their_dimensions_and_drops_the_ground() {
             );
             assert!(o.score > 0.5, "{o:?}");
         }
+    }
+}
+
+#[test]
+fn failing_clustering_call_yields_no_objects_and_is_recorded() {
+    let boxes = [(10.0, 5.0, 4.6, 1.9, 1.5, 0.4)];
+    for clusterer in [Clusterer::MultiScale, Clusterer::SingleScale] {
+        let mut rng = SEED;
+        let mut params = DiscoveryParams {
+            clusterer,
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        // A radius DBSCAN refuses (the discoverer does not validate it up front).
+        params.multi_scale.eps_m = 0.0;
+        params.single_scale.eps_m = 0.0;
+        let mut d = Discoverer::new(params, 1).unwrap();
+        let (objs, stats) = d.process(&frame(1, scene(&boxes, &mut rng)));
+        assert!(objs.is_empty(), "{clusterer:?}: {objs:#?}");
+        assert_eq!(stats.objects, 0);
+        assert_eq!(stats.clustering_error, Some("InvalidEps"), "{clusterer:?}");
     }
 }
 
