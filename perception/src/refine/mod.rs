@@ -128,7 +128,7 @@ pub struct RefineParams {
     pub edge_band_m: f64,
     /// The faces of an aggregate's box come from horizontal slices this thick, each face from the
     /// outermost slices with enough points (a cabin is narrower than the body under it; see
-    /// `aggregate_box::aggregate_faces`), and the fixed-size poses fit the points at the heights of the
+    /// `offline::aggregate_faces`), and the fixed-size poses fit the points at the heights of the
     /// slices whose sides lie on the box's, metres; 0: all heights together (ignored, as the
     /// bands are, with an `extent_quantile` of 0). Default 0.4. Measured with the top-face band,
     /// 0 -> 0.4 m (before the poses used the side heights): `rsu demo`'s crossing offline ASE
@@ -137,7 +137,7 @@ pub struct RefineParams {
     pub face_slice_m: f64,
     /// Offline: each end face of the box is also placed at this quantile of the aligned
     /// instances' own extreme projections, and the more outlying estimate is kept
-    /// (`aggregate_box::fit_to_instances`), in (0, 0.5]; `None`: the aggregate's faces alone (what
+    /// (`offline::fit_to_instances`), in (0, 0.5]; `None`: the aggregate's faces alone (what
     /// online refinement always uses). Default 0.5 (the median instance; on the 10 s crossing
     /// offline ATE 0.122 -> 0.098 m and ASE 0.067 -> 0.051; 0.3 / 0.4 gave ASE 0.055 / 0.053).
     pub instance_face_quantile: Option<f64>,

@@ -24,8 +24,7 @@
 //! - the velocity is the slope of a robust line through the track's last few refined centres
 //!   ([`RefineParams::online_velocity_frames`]: causal, so it lags where the object speeds up or
 //!   slows down), not through the refined centres on both sides of the frame; a coasting frame
-//!   keeps the tracker's velocity (the line's last one is no better there, and the tracker's
-//!   carries its prediction);
+//!   keeps the tracker's velocity (extrapolating the line's last one instead did no better);
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent
 //!   boxes, so it does not flip between frames);
