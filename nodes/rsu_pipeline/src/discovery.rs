@@ -334,3 +334,69 @@ pub fn for_each_frame(
     }
     Ok(bag_error)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame of one sensor: a 20 m x 20 m grid of points at z = 0 and a 2 m x 1 m block above.
+    fn frame(stamp_ns: i64) -> SyncFrame {
+        let mut xyz = Vec::new();
+        for i in 0..100 {
+            for j in 0..100 {
+                xyz.push([i as f32 * 0.2 - 10.0, j as f32 * 0.2 - 10.0, 0.0]);
+            }
+        }
+        for i in 0..20 {
+            for j in 0..10 {
+                xyz.push([i as f32 * 0.1, j as f32 * 0.1, 1.0]);
+            }
+        }
+        SyncFrame {
+            stamp_ns,
+            clouds: vec![SensorCloud {
+                sensor: 0,
+                time_s: Vec::new(),
+                xyz_site: xyz,
+                origin_site: None,
+            }],
+        }
+    }
+
+    #[test]
+    fn counts_frames_whose_clustering_failed_by_kind() {
+        let mut params = DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        // A radius DBSCAN refuses: every frame's clustering call fails.
+        params.multi_scale.eps_m = 0.0;
+        let mut core =
+            DiscoveryCore::new(params, vec!["/lidar".to_owned()], 50_000_000, "site".into())
+                .expect("one sensor");
+        assert!(core.clustering_errors().is_empty());
+        for k in 0..3 {
+            let f = core.discover(frame(k * 100_000_000));
+            assert_eq!(f.stats.clustering_error, Some("InvalidEps"));
+            assert!(f.msg.objects.is_empty());
+        }
+        assert_eq!(
+            core.clustering_errors(),
+            &BTreeMap::from([("InvalidEps", 3)])
+        );
+    }
+
+    #[test]
+    fn healthy_frames_count_no_clustering_error() {
+        let params = DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        let mut core =
+            DiscoveryCore::new(params, vec!["/lidar".to_owned()], 50_000_000, "site".into())
+                .expect("one sensor");
+        let f = core.discover(frame(0));
+        assert_eq!(f.stats.clustering_error, None);
+        assert!(core.clustering_errors().is_empty());
+    }
+}

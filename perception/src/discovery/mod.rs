@@ -643,73 +643,18 @@ fn find_objects(
     found
 }
 
-/// Reassembles vehicles clustered in pieces, in place. Two overlapping boxes whose points share
-/// a height band (at a fine scale a dense window can cut a trailer into its side wall and its
-/// front) become one when their union fits as a vehicle. Two boxes end to end may be one
-/// articulated vehicle cut elsewhere than at its hitch (a cab alone, its chassis with the
-/// trailer): their union is re-cut at its valley. Each change is kept only when every new part
-/// fits as a vehicle; at most `4 * found.len()` changes (the count at the start) are made.
+/// Reassembles vehicles clustered in pieces, in place: while some pair of boxes changes
+/// ([`reassembled_pair`]), the first such pair (in index order) is replaced by its new parts,
+/// at most `4 * found.len()` times (the count at the start), which bounds the cost.
 fn reassemble(judge: &ClusterJudge<'_>, found: &mut Vec<Found>) {
-    let agg = &judge.agg.xyz;
-    let art = &judge.params.articulation;
     let mut budget = 4 * found.len();
     'reassemble: while budget > 0 {
         budget -= 1;
         for i in 0..found.len() {
             for j in i + 1..found.len() {
-                let (a, b) = (&found[i].1, &found[j].1);
-                let (ra, rb) = (rotated_of(a), rotated_of(b));
-                let overlap = bev_intersection_area_m2(&ra, &rb)
-                    / ra.bev_area_m2().min(rb.bev_area_m2()).max(1e-6);
-                // Pieces of one body share a height band; a crown above a car does not.
-                let z_range = |idx: &[u32]| {
-                    idx.iter()
-                        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &k| {
-                            let z = agg[k as usize][2];
-                            (lo.min(z), hi.max(z))
-                        })
-                };
-                let overlapping = overlap >= MERGE_MIN_OVERLAP && {
-                    let (za, zb) = (z_range(&found[i].0), z_range(&found[j].0));
-                    za.1.min(zb.1) - za.0.max(zb.0) >= MERGE_MIN_Z_OVERLAP_M
-                };
-                let chained = a.length_m + b.length_m > art.min_length_m
-                    && end_to_end(
-                        a,
-                        b,
-                        REJOIN_MAX_YAW_DIFF_RAD,
-                        REJOIN_MAX_LATERAL_M,
-                        REJOIN_MAX_GAP_M,
-                    );
-                if !overlapping && !chained {
-                    continue;
-                }
-                let mut union = found[i].0.clone();
-                union.extend_from_slice(&found[j].0);
-                union.sort_unstable();
-                let Ok(ub) = judge.fit_box(&union) else {
+                let Some(parts) = reassembled_pair(judge, &found[i], &found[j]) else {
                     continue;
                 };
-                let parts = if let Some((p, q)) = split_articulated(agg, &union, &ub, art)
-                    && let (Some(bp), Some(bq)) = (judge.fit(&p), judge.fit(&q))
-                {
-                    vec![(p, bp), (q, bq)]
-                } else if overlapping && judge.params.filter.check(&ub, union.len()).is_ok() {
-                    vec![(union, ub)]
-                } else {
-                    continue;
-                };
-                let sorted = |v: &[u32]| {
-                    let mut v = v.to_vec();
-                    v.sort_unstable();
-                    v
-                };
-                if parts.len() == 2
-                    && parts[0].0 == sorted(&found[i].0)
-                    && parts[1].0 == sorted(&found[j].0)
-                {
-                    continue;
-                }
                 let mut parts = parts.into_iter();
                 if let Some(p) = parts.next() {
                     found[i] = p;
@@ -725,6 +670,66 @@ fn reassemble(judge: &ClusterJudge<'_>, found: &mut Vec<Found>) {
         }
         break;
     }
+}
+
+/// What replaces two accepted boxes `first` and `second`, or `None` when they stay. Two
+/// overlapping boxes whose points share a height band (at a fine scale a dense window can cut a
+/// trailer into its side wall and its front) become one when their union fits as a vehicle. Two
+/// boxes end to end may be one articulated vehicle cut elsewhere than at its hitch (a cab alone,
+/// its chassis with the trailer): their union is re-cut at its valley. A change is made only
+/// when every new part fits as a vehicle and the parts differ from the pair.
+fn reassembled_pair(judge: &ClusterJudge<'_>, first: &Found, second: &Found) -> Option<Vec<Found>> {
+    let agg = &judge.agg.xyz;
+    let art = &judge.params.articulation;
+    let (a, b) = (&first.1, &second.1);
+    let (ra, rb) = (rotated_of(a), rotated_of(b));
+    let overlap =
+        bev_intersection_area_m2(&ra, &rb) / ra.bev_area_m2().min(rb.bev_area_m2()).max(1e-6);
+    // Pieces of one body share a height band; a crown above a car does not.
+    let z_range = |idx: &[u32]| {
+        idx.iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &k| {
+                let z = agg[k as usize][2];
+                (lo.min(z), hi.max(z))
+            })
+    };
+    let overlapping = overlap >= MERGE_MIN_OVERLAP && {
+        let (za, zb) = (z_range(&first.0), z_range(&second.0));
+        za.1.min(zb.1) - za.0.max(zb.0) >= MERGE_MIN_Z_OVERLAP_M
+    };
+    let chained = a.length_m + b.length_m > art.min_length_m
+        && end_to_end(
+            a,
+            b,
+            REJOIN_MAX_YAW_DIFF_RAD,
+            REJOIN_MAX_LATERAL_M,
+            REJOIN_MAX_GAP_M,
+        );
+    if !overlapping && !chained {
+        return None;
+    }
+    let mut union = first.0.clone();
+    union.extend_from_slice(&second.0);
+    union.sort_unstable();
+    let ub = judge.fit_box(&union).ok()?;
+    let parts = if let Some((p, q)) = split_articulated(agg, &union, &ub, art)
+        && let (Some(bp), Some(bq)) = (judge.fit(&p), judge.fit(&q))
+    {
+        vec![(p, bp), (q, bq)]
+    } else if overlapping && judge.params.filter.check(&ub, union.len()).is_ok() {
+        vec![(union, ub)]
+    } else {
+        return None;
+    };
+    let sorted = |v: &[u32]| {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        v
+    };
+    if parts.len() == 2 && parts[0].0 == sorted(&first.0) && parts[1].0 == sorted(&second.0) {
+        return None;
+    }
+    Some(parts)
 }
 
 /// The discovered objects of the accepted clusters: each with its points and their times, its
