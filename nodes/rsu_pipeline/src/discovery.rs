@@ -9,6 +9,8 @@
 //! The same struct runs inside `rsu label` and inside the `rsu_discovery` node: time is the
 //! clouds' header stamps, never a clock.
 
+use std::collections::BTreeMap;
+
 use nalgebra::Isometry3;
 use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
@@ -149,6 +151,9 @@ pub struct DiscoveryCore {
     site_frame: String,
     /// Frame id of each sensor (its topic until a cloud has told it).
     sensor_names: Vec<String>,
+    /// Frames whose clustering call failed (they yield no objects), by error kind
+    /// ([`FrameStats::clustering_error`]).
+    clustering_errors: BTreeMap<&'static str, u64>,
 }
 
 impl DiscoveryCore {
@@ -202,6 +207,7 @@ impl DiscoveryCore {
             topics,
             max_gap_ns,
             site_frame,
+            clustering_errors: BTreeMap::new(),
         }
     }
 
@@ -229,6 +235,12 @@ impl DiscoveryCore {
     /// The sync's counters (groups, frames without each sensor, late messages).
     pub fn sync_stats(&self) -> &SyncStats {
         self.assembler.stats()
+    }
+
+    /// Frames discovered so far whose clustering call failed, by error kind (those frames have
+    /// no objects; a healthy run has none).
+    pub fn clustering_errors(&self) -> &BTreeMap<&'static str, u64> {
+        &self.clustering_errors
     }
 
     /// The site (fixed) frame the output is in.
@@ -269,6 +281,9 @@ impl DiscoveryCore {
     /// Discovers one synchronized frame (the frames [`Self::push`] completes go through here).
     pub fn discover(&mut self, frame: SyncFrame) -> DiscoveredFrame {
         let (objects, stats) = self.discoverer.process(&frame);
+        if let Some(kind) = stats.clustering_error {
+            *self.clustering_errors.entry(kind).or_default() += 1;
+        }
         let objects = ObjectFrame {
             stamp_ns: frame.stamp_ns,
             objects,
@@ -318,4 +333,70 @@ pub fn for_each_frame(
         }
     }
     Ok(bag_error)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame of one sensor: a 20 m x 20 m grid of points at z = 0 and a 2 m x 1 m block above.
+    fn frame(stamp_ns: i64) -> SyncFrame {
+        let mut xyz = Vec::new();
+        for i in 0..100 {
+            for j in 0..100 {
+                xyz.push([i as f32 * 0.2 - 10.0, j as f32 * 0.2 - 10.0, 0.0]);
+            }
+        }
+        for i in 0..20 {
+            for j in 0..10 {
+                xyz.push([i as f32 * 0.1, j as f32 * 0.1, 1.0]);
+            }
+        }
+        SyncFrame {
+            stamp_ns,
+            clouds: vec![SensorCloud {
+                sensor: 0,
+                time_s: Vec::new(),
+                xyz_site: xyz,
+                origin_site: None,
+            }],
+        }
+    }
+
+    #[test]
+    fn counts_frames_whose_clustering_failed_by_kind() {
+        let mut params = DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        // A radius DBSCAN refuses: every frame's clustering call fails.
+        params.multi_scale.eps_m = 0.0;
+        let mut core =
+            DiscoveryCore::new(params, vec!["/lidar".to_owned()], 50_000_000, "site".into())
+                .expect("one sensor");
+        assert!(core.clustering_errors().is_empty());
+        for k in 0..3 {
+            let f = core.discover(frame(k * 100_000_000));
+            assert_eq!(f.stats.clustering_error, Some("InvalidEps"));
+            assert!(f.msg.objects.is_empty());
+        }
+        assert_eq!(
+            core.clustering_errors(),
+            &BTreeMap::from([("InvalidEps", 3)])
+        );
+    }
+
+    #[test]
+    fn healthy_frames_count_no_clustering_error() {
+        let params = DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        let mut core =
+            DiscoveryCore::new(params, vec!["/lidar".to_owned()], 50_000_000, "site".into())
+                .expect("one sensor");
+        let f = core.discover(frame(0));
+        assert_eq!(f.stats.clustering_error, None);
+        assert!(core.clustering_errors().is_empty());
+    }
 }

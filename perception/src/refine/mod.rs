@@ -25,12 +25,15 @@
 //! [`run_sequence`] chains discovery, tracking and both refinements over a sequence of frames.
 //! Nothing here reads a clock: the pipeline's stage timings come from a caller-supplied clock.
 
+mod aggregate_box;
 pub mod geom;
 pub mod icp;
+mod instances;
 mod offline;
 mod online;
 mod pipeline;
 pub mod pose;
+mod theil_sen;
 mod traffic;
 
 pub use geom::Pose2;

@@ -24,8 +24,7 @@
 //! - the velocity is the slope of a robust line through the track's last few refined centres
 //!   ([`RefineParams::online_velocity_frames`]: causal, so it lags where the object speeds up or
 //!   slows down), not through the refined centres on both sides of the frame; a coasting frame
-//!   keeps the tracker's velocity (the line's last one instead: `rsu demo`'s bag online NDS
-//!   88.97 -> 88.84, the mean over `examples/refine_seeds.rs`' seeds 90.54 -> 90.56);
+//!   keeps the tracker's velocity (extrapolating the line's last one instead did no better);
 //! - the heading is the tracker's (resolved once the track is fast enough), so the first frames of
 //!   a track may still be modulo pi (each then follows the mean direction of the track's recent
 //!   boxes, so it does not flip between frames);
@@ -50,12 +49,11 @@ use crate::discovery::DiscoveredObject;
 use crate::geom::angle::{align_yaw, wrap_pi};
 use crate::track::TrackOutput;
 
+use super::aggregate_box::{AggregateBox, FaceParams, fit_aggregate};
 use super::geom::{Pose2, cap_points};
 use super::icp::{BevTarget, icp_bev};
-use super::offline::{
-    AggregateBox, FaceParams, Instance, InstanceBounds, OwnExtents, bev_of, fit_aggregate,
-    instance_box_pose, theil_sen_xy,
-};
+use super::instances::{Instance, InstanceBounds, OwnExtents, bev_of, instance_box_pose};
+use super::theil_sen::theil_sen_xy;
 use super::traffic::TrafficField;
 use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 

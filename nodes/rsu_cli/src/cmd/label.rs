@@ -30,8 +30,8 @@ use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::refine::RefineParams;
-use rsu_perception::refine::geom::quantile;
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
+use rsu_perception::stats::quantile_nearest_rank;
 use rsu_perception::track::TrackerParams;
 use rsu_pipeline::convert::{boxes_of_discovered, boxes_of_tracked, from_discovered_msg};
 use rsu_pipeline::{
@@ -137,6 +137,8 @@ pub struct Summary {
     /// recorded twice (`duplicate`), or stamped more than 10 s ahead of (1 s behind) the other
     /// sensors (a clock fault).
     pub sync_dropped: BTreeMap<&'static str, u64>,
+    /// Frames whose clustering call failed (labeled with no objects), by error kind.
+    pub clustering_errors: BTreeMap<&'static str, u64>,
 }
 
 impl Summary {
@@ -654,8 +656,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         frames,
         boxes: labels.boxes() as u64,
         discovery_ms: [
-            quantile(&mut sorted, 0.5).unwrap_or(0.0),
-            quantile(&mut sorted, 0.95).unwrap_or(0.0),
+            quantile_nearest_rank(&mut sorted, 0.5).unwrap_or(0.0),
+            quantile_nearest_rank(&mut sorted, 0.95).unwrap_or(0.0),
             sorted.last().copied().unwrap_or(0.0),
         ],
         wall_s: start.elapsed().as_secs_f64(),
@@ -683,6 +685,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         .into_iter()
         .filter(|(_, c)| *c > 0)
         .collect(),
+        clustering_errors: core.clustering_errors().clone(),
     };
     tracing::info!(
         frames = summary.frames,
@@ -728,6 +731,12 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     }
     for (why, c) in &summary.dropped_frames {
         tracing::warn!(frames = c, "frames dropped: {why}");
+    }
+    for (kind, c) in &summary.clustering_errors {
+        tracing::warn!(
+            frames = c,
+            "clustering failed ({kind}): those frames have no objects"
+        );
     }
     for (t, n) in topics
         .iter()
