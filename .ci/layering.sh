@@ -14,17 +14,18 @@ cloud:
 labels:
 transform:
 sync:
+params:
 geom:         labels
 io:           cloud
 render:       cloud geom labels
-cluster:      cloud
-boxfit:       cloud geom
-ground:       cloud
-flow:         cloud cluster geom
-discovery:    boxfit cloud cluster flow geom ground sync transform
-track:        boxfit discovery geom labels
+cluster:      cloud params
+boxfit:       cloud geom params
+ground:       cloud params
+flow:         cloud cluster geom params
+discovery:    boxfit cloud cluster flow geom ground params sync transform
+track:        boxfit discovery geom labels params
 eval:         geom labels
-refine:       boxfit discovery geom ground labels track
+refine:       boxfit discovery geom ground labels params track
 sim:          cloud labels sync transform
 sim_pipeline: discovery labels refine sim sync track
 '

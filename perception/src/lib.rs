@@ -13,6 +13,7 @@ pub mod geom;
 pub mod ground;
 pub mod io;
 pub mod labels;
+pub mod params;
 pub mod refine;
 pub mod render;
 pub mod sim;

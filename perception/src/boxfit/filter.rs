@@ -2,12 +2,14 @@
 //! vehicle, from small cars (about 3.0 x 1.4 x 1.2 m) to buses and trailers (about 18 x 2.6 x 4.2 m).
 
 use super::FittedBox;
+use crate::params::{ParamError, non_negative, ordered};
 
 /// Size and point-count bounds for a vehicle box (all bounds inclusive).
 ///
 /// The lower bounds sit a little below a small car's size because fitted boxes of partly seen vehicles
 /// come out short; the upper bounds sit a little above an articulated bus or a trailer's.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DimensionFilter {
     /// Smallest length, metres.
     pub min_length_m: f64,
@@ -39,6 +41,47 @@ impl Default for DimensionFilter {
             min_points: 10,
             max_points: 200_000,
         }
+    }
+}
+
+impl DimensionFilter {
+    /// Checks ranges (every bound finite and >= 0, each minimum at most its maximum); the error
+    /// names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        for (key, v) in [
+            ("min_length_m", self.min_length_m),
+            ("max_length_m", self.max_length_m),
+            ("min_width_m", self.min_width_m),
+            ("max_width_m", self.max_width_m),
+            ("min_height_m", self.min_height_m),
+            ("max_height_m", self.max_height_m),
+        ] {
+            non_negative(key, v)?;
+        }
+        ordered(
+            "min_length_m",
+            self.min_length_m,
+            "max_length_m",
+            self.max_length_m,
+        )?;
+        ordered(
+            "min_width_m",
+            self.min_width_m,
+            "max_width_m",
+            self.max_width_m,
+        )?;
+        ordered(
+            "min_height_m",
+            self.min_height_m,
+            "max_height_m",
+            self.max_height_m,
+        )?;
+        ordered(
+            "min_points",
+            self.min_points as f64,
+            "max_points",
+            self.max_points as f64,
+        )
     }
 }
 

@@ -21,13 +21,15 @@ mod filter;
 
 pub use filter::{DimensionFilter, Rejection};
 
+use crate::params::{ParamError, in_range_open_min, non_negative};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 /// Zhang's closeness lower clamp on point-to-edge distance, metres.
 const CLOSENESS_D0_M: f64 = 0.01;
 
 /// The L-shape fitting criterion.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Criterion {
     /// Smallest bounding-rectangle area.
     Area,
@@ -39,7 +41,8 @@ pub enum Criterion {
 }
 
 /// Parameters of [`fit_l_shape`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct LShapeParams {
     /// Which criterion scores a heading.
     pub criterion: Criterion,
@@ -59,6 +62,14 @@ impl Default for LShapeParams {
             angle_step_rad: 1f64.to_radians(),
             bev_dedup_m: 0.02,
         }
+    }
+}
+
+impl LShapeParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        in_range_open_min("angle_step_rad", self.angle_step_rad, 0.0, FRAC_PI_2)?;
+        non_negative("bev_dedup_m", self.bev_dedup_m)
     }
 }
 

@@ -49,13 +49,32 @@ const AXIS_BITS: u32 = 21;
 const CELL_MARGIN: u64 = 2;
 
 /// DBSCAN parameters.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DbscanParams {
     /// Neighbourhood radius on the original coordinates at scale 1, metres (inclusive: `d <= eps`).
     pub eps_m: f32,
     /// Minimum neighbourhood size (the point itself included) for a core point, as scikit-learn's
     /// `min_samples`.
     pub min_points: usize,
+}
+
+impl Default for DbscanParams {
+    /// `eps_m = 0.7`, `min_points = 5`: the single-scale DBSCAN baselines' values.
+    fn default() -> Self {
+        Self {
+            eps_m: 0.7,
+            min_points: 5,
+        }
+    }
+}
+
+impl DbscanParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), crate::params::ParamError> {
+        crate::params::positive("eps_m", f64::from(self.eps_m))?;
+        crate::params::at_least("min_points", self.min_points as u64, 1)
+    }
 }
 
 /// Errors of [`dbscan`].

@@ -16,9 +16,11 @@
 //! After the last scale, whatever was not accepted is dropped.
 
 use super::dbscan::{ClusterError, DbscanParams, dbscan};
+use crate::params::{ParamError, at_least, positive};
 
 /// Parameters of [`multi_scale_clusters`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MultiScaleParams {
     /// DBSCAN radius on the scaled cloud, metres (effective radius at scale `s`: `eps_m / s`).
     pub eps_m: f32,
@@ -36,6 +38,27 @@ impl Default for MultiScaleParams {
             min_points: 5,
             scales: vec![2.0, 1.0, 0.5],
         }
+    }
+}
+
+impl MultiScaleParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("eps_m", f64::from(self.eps_m))?;
+        at_least("min_points", self.min_points as u64, 1)?;
+        if self.scales.is_empty() {
+            return Err(ParamError::new("scales", "[]", "at least one scale"));
+        }
+        for s in &self.scales {
+            if !(s.is_finite() && *s > 0.0) {
+                return Err(ParamError::new(
+                    "scales",
+                    format!("{:?}", self.scales),
+                    "a list of finite scales > 0",
+                ));
+            }
+        }
+        Ok(())
     }
 }
 

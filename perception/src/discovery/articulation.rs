@@ -15,9 +15,11 @@
 //! re-cuts their union.
 
 use crate::boxfit::FittedBox;
+use crate::params::{ParamError, positive};
 
 /// Parameters of [`split_articulated`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ArticulationParams {
     /// Boxes at most this long are never split, metres (longer than any rigid bus or trailer).
     pub min_length_m: f64,
@@ -41,6 +43,18 @@ impl Default for ArticulationParams {
             min_dip_m: 0.8,
             hole_m: 0.5,
         }
+    }
+}
+
+impl ArticulationParams {
+    /// Checks ranges (every length finite and > 0); the error names the key, its value and the
+    /// allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("min_length_m", self.min_length_m)?;
+        positive("bin_m", self.bin_m)?;
+        positive("min_part_m", self.min_part_m)?;
+        positive("min_dip_m", self.min_dip_m)?;
+        positive("hole_m", self.hole_m)
     }
 }
 

@@ -31,9 +31,11 @@ use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scal
 use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
 use crate::geom::iou::{RotatedBox, bev_intersection_area_m2};
 use crate::ground::{GroundModel, GroundParams, GroundParamsError};
+use crate::params::{ParamError, at_least, positive};
 
 /// How objects are found in the aggregated window.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum Clusterer {
     /// The paper's multi-scale clustering (scales large to small, accepted points removed).
     MultiScale,
@@ -42,7 +44,8 @@ pub enum Clusterer {
 }
 
 /// Parameters of [`Discoverer`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DiscoveryParams {
     /// Region of interest: BEV distance from the site origin, metres.
     pub roi_range_m: f32,
@@ -66,7 +69,9 @@ pub struct DiscoveryParams {
     pub solidity: SolidityParams,
     /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); each point
     /// also takes its velocity from the flow and is deskewed to its frame's stamp (`p - v t` in
-    /// BEV, `t` its capture time). `None` aggregates the frames as they are.
+    /// BEV, `t` its capture time). `None` aggregates the frames as they are. In a params file: the
+    /// `flow` mapping present turns scene flow on (with its keys' values); absent, off.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub flow: Option<FlowParams>,
     /// Cutting tractor-trailers into their rigid parts.
     pub articulation: ArticulationParams,
@@ -76,7 +81,7 @@ impl Default for DiscoveryParams {
     fn default() -> Self {
         Self {
             roi_range_m: 60.0,
-            window_frames: 3,
+            window_frames: 1,
             clusterer: Clusterer::MultiScale,
             multi_scale: MultiScaleParams::default(),
             single_scale: DbscanParams {
@@ -93,6 +98,43 @@ impl Default for DiscoveryParams {
         }
     }
 }
+
+impl DiscoveryParams {
+    /// Checks every range, the nested stages' too; the error names the dotted key
+    /// (`multi_scale.eps_m`), its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("roi_range_m", f64::from(self.roi_range_m))?;
+        // The window holds the current frame at least (the discoverer used to clamp 0 to 1).
+        at_least("window_frames", self.window_frames as u64, 1)?;
+        if self.window_frames > MAX_WINDOW_FRAMES {
+            return Err(ParamError::new(
+                "window_frames",
+                self.window_frames,
+                format!("at most {MAX_WINDOW_FRAMES} (a point's frame age is a byte)"),
+            ));
+        }
+        positive("max_object_height_m", f64::from(self.max_object_height_m))?;
+        self.multi_scale
+            .validate()
+            .map_err(|e| e.under("multi_scale"))?;
+        self.single_scale
+            .validate()
+            .map_err(|e| e.under("single_scale"))?;
+        self.lshape.validate().map_err(|e| e.under("lshape"))?;
+        self.filter.validate().map_err(|e| e.under("filter"))?;
+        self.ground.validate().map_err(|e| e.under("ground"))?;
+        self.solidity.validate().map_err(|e| e.under("solidity"))?;
+        if let Some(flow) = &self.flow {
+            flow.validate().map_err(|e| e.under("flow"))?;
+        }
+        self.articulation
+            .validate()
+            .map_err(|e| e.under("articulation"))
+    }
+}
+
+/// Most frames a window may hold: a point's frame age travels as a `u8` ([`PointSource`]).
+pub const MAX_WINDOW_FRAMES: usize = 255;
 
 /// Where an object's points came from: `(frame age in the window, 0 = current; sensor index; points)`.
 pub type PointSource = (u8, u8, u32);

@@ -23,8 +23,11 @@
 //! roof from the wall beneath it. Known limit: a vehicle parked under an awning or a low canopy is
 //! seen through too.
 
+use crate::params::{ParamError, in_range, non_negative, positive};
+
 /// Parameters of the solidity check.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SolidityParams {
     /// Map cell side, metres.
     pub cell_m: f32,
@@ -47,6 +50,22 @@ impl Default for SolidityParams {
             max_march_m: 3.0,
             max_see_through_share: 0.2,
         }
+    }
+}
+
+impl SolidityParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("cell_m", f64::from(self.cell_m))?;
+        non_negative("margin_m", f64::from(self.margin_m))?;
+        non_negative("skip_m", f64::from(self.skip_m))?;
+        positive("max_march_m", f64::from(self.max_march_m))?;
+        in_range(
+            "max_see_through_share",
+            f64::from(self.max_see_through_share),
+            0.0,
+            1.0,
+        )
     }
 }
 

@@ -34,6 +34,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
 use crate::cluster::{ClusterError, DbscanParams, dbscan};
+use crate::params::{ParamError, at_least, in_range, non_negative, positive};
 pub use icp::kabsch;
 use icp::{HistSettings, IcpSettings, PartTree, apply, histogram_peaks, mean_nn_distance_m};
 
@@ -147,15 +148,8 @@ impl Default for FlowParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FlowError {
     /// A parameter is out of range.
-    #[error("flow parameter `{name}` = {value} is out of range ({expected})")]
-    InvalidParam {
-        /// The parameter's field name in [`FlowParams`].
-        name: &'static str,
-        /// Its value.
-        value: f64,
-        /// What it must be.
-        expected: &'static str,
-    },
+    #[error(transparent)]
+    InvalidParam(#[from] ParamError),
     /// The time gap between the frames is not a finite positive number.
     #[error("time gap between the frames must be finite and > 0 s, got {0}")]
     InvalidTimeGap(f64),
@@ -165,62 +159,34 @@ pub enum FlowError {
 }
 
 impl FlowParams {
-    /// Checks every range and returns the first offending field.
-    pub fn validate(&self) -> Result<(), FlowError> {
-        let positive: [(&'static str, f64); 10] = [
-            ("cluster_eps_m", f64::from(self.cluster_eps_m)),
-            ("max_speed_mps", f64::from(self.max_speed_mps)),
-            ("max_part_diagonal_m", f64::from(self.max_part_diagonal_m)),
-            ("max_part_height_m", f64::from(self.max_part_height_m)),
-            ("hist_bin_m", f64::from(self.hist_bin_m)),
-            (
-                "icp_initial_correspondence_m",
-                f64::from(self.icp_initial_correspondence_m),
-            ),
-            (
-                "icp_max_correspondence_m",
-                f64::from(self.icp_max_correspondence_m),
-            ),
-            ("inlier_dist_m", f64::from(self.inlier_dist_m)),
-            ("max_roll_pitch_rad", f64::from(self.max_roll_pitch_rad)),
-            ("max_error_m", f64::from(self.max_error_m)),
-        ];
-        for (name, value) in positive {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(FlowError::InvalidParam {
-                    name,
-                    value,
-                    expected: "finite and > 0",
-                });
-            }
-        }
-        let non_negative: [(&'static str, f64); 2] = [
-            ("translation_margin_m", f64::from(self.translation_margin_m)),
-            ("icp_convergence_m", self.icp_convergence_m),
-        ];
-        for (name, value) in non_negative {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(FlowError::InvalidParam {
-                    name,
-                    value,
-                    expected: "finite and >= 0",
-                });
-            }
-        }
-        let unit: [(&'static str, f64); 2] = [
-            ("min_extent_ratio", f64::from(self.min_extent_ratio)),
-            ("min_iou", f64::from(self.min_iou)),
-        ];
-        for (name, value) in unit {
-            if !(0.0..=1.0).contains(&value) {
-                return Err(FlowError::InvalidParam {
-                    name,
-                    value,
-                    expected: "in [0, 1]",
-                });
-            }
-        }
-        let counts: [(&'static str, usize, usize); 6] = [
+    /// Checks every range; the error names the offending key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("cluster_eps_m", f64::from(self.cluster_eps_m))?;
+        positive("max_speed_mps", f64::from(self.max_speed_mps))?;
+        positive("max_part_diagonal_m", f64::from(self.max_part_diagonal_m))?;
+        positive("max_part_height_m", f64::from(self.max_part_height_m))?;
+        positive("hist_bin_m", f64::from(self.hist_bin_m))?;
+        positive(
+            "icp_initial_correspondence_m",
+            f64::from(self.icp_initial_correspondence_m),
+        )?;
+        positive(
+            "icp_max_correspondence_m",
+            f64::from(self.icp_max_correspondence_m),
+        )?;
+        positive("inlier_dist_m", f64::from(self.inlier_dist_m))?;
+        positive("max_roll_pitch_rad", f64::from(self.max_roll_pitch_rad))?;
+        positive("max_error_m", f64::from(self.max_error_m))?;
+        non_negative("translation_margin_m", f64::from(self.translation_margin_m))?;
+        non_negative("icp_convergence_m", self.icp_convergence_m)?;
+        in_range(
+            "min_extent_ratio",
+            f64::from(self.min_extent_ratio),
+            0.0,
+            1.0,
+        )?;
+        in_range("min_iou", f64::from(self.min_iou), 0.0, 1.0)?;
+        let counts: [(&str, usize, u64); 6] = [
             ("cluster_min_points", self.cluster_min_points, 1),
             ("min_part_points", self.min_part_points, 3),
             ("hist_max_points", self.hist_max_points, 1),
@@ -228,24 +194,18 @@ impl FlowParams {
             ("icp_max_iterations", self.icp_max_iterations, 1),
             ("icp_max_points", self.icp_max_points, 3),
         ];
-        for (name, value, min) in counts {
-            if value < min {
-                return Err(FlowError::InvalidParam {
-                    name,
-                    value: value as f64,
-                    expected: "a count at least the minimum (1, or 3 for point sets)",
-                });
-            }
+        for (key, value, min) in counts {
+            at_least(key, value as u64, min)?;
         }
         // The histogram is (2 half + 1)^2 x 3 bins: keep it to a sane size.
         let half_bins = (f64::from(self.max_speed_mps) + f64::from(self.translation_margin_m))
             / f64::from(self.hist_bin_m);
         if half_bins > 2000.0 {
-            return Err(FlowError::InvalidParam {
-                name: "hist_bin_m",
-                value: f64::from(self.hist_bin_m),
-                expected: "large enough for (max_speed_mps + translation_margin_m) / hist_bin_m <= 2000",
-            });
+            return Err(ParamError::new(
+                "hist_bin_m",
+                self.hist_bin_m,
+                "large enough for (max_speed_mps + translation_margin_m) / hist_bin_m <= 2000",
+            ));
         }
         Ok(())
     }

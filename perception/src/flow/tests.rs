@@ -305,10 +305,7 @@ fn rejects_bad_parameters_and_time_gaps() {
     };
     assert!(matches!(
         icp_flow(&pts, &pts, DT_S, &bad),
-        Err(FlowError::InvalidParam {
-            name: "cluster_eps_m",
-            ..
-        })
+        Err(FlowError::InvalidParam(ParamError { ref key, .. })) if key == "cluster_eps_m"
     ));
     let bad = FlowParams {
         min_iou: 1.5,
@@ -316,10 +313,7 @@ fn rejects_bad_parameters_and_time_gaps() {
     };
     assert!(matches!(
         bad.validate(),
-        Err(FlowError::InvalidParam {
-            name: "min_iou",
-            ..
-        })
+        Err(ParamError { ref key, .. }) if key == "min_iou"
     ));
     assert_eq!(
         icp_flow(&pts, &pts, f64::NAN, &FlowParams::default())

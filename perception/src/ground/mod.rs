@@ -18,6 +18,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::params::{ParamError, at_least, in_range_open_min, positive};
+
 /// Parameters of the ground model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -72,65 +74,37 @@ impl Default for GroundParams {
     }
 }
 
-/// Invalid ground parameters; names the key.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("ground parameter `{key}` = {value}: {reason}")]
-pub struct GroundParamsError {
-    /// The offending key.
-    pub key: &'static str,
-    /// Its value.
-    pub value: f64,
-    /// What is wrong.
-    pub reason: &'static str,
-}
+/// Invalid ground parameters (the crate-wide [`ParamError`]; kept under this name for callers).
+pub type GroundParamsError = ParamError;
 
 impl GroundParams {
-    /// Checks ranges; the error names the key.
-    pub fn validate(&self) -> Result<(), GroundParamsError> {
-        let pos = |key, v: f32| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(GroundParamsError {
-                    key,
-                    value: f64::from(v),
-                    reason: "must be a finite number > 0",
-                })
-            }
-        };
-        let unit = |key, v: f32| {
-            if v > 0.0 && v <= 1.0 {
-                Ok(())
-            } else {
-                Err(GroundParamsError {
-                    key,
-                    value: f64::from(v),
-                    reason: "must be in (0, 1]",
-                })
-            }
-        };
-        pos("cell_m", self.cell_m)?;
-        pos("half_extent_m", self.half_extent_m)?;
-        pos("flat_spread_m", self.flat_spread_m)?;
-        pos("smooth_step_m", self.smooth_step_m)?;
-        pos("ground_tolerance_m", self.ground_tolerance_m)?;
-        unit("low_quantile", self.low_quantile)?;
-        unit("alpha_down", self.alpha_down)?;
-        unit("alpha_up", self.alpha_up)?;
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        positive("cell_m", f64::from(self.cell_m))?;
+        positive("half_extent_m", f64::from(self.half_extent_m))?;
+        positive("flat_spread_m", f64::from(self.flat_spread_m))?;
+        positive("smooth_step_m", f64::from(self.smooth_step_m))?;
+        positive("ground_tolerance_m", f64::from(self.ground_tolerance_m))?;
+        in_range_open_min("low_quantile", f64::from(self.low_quantile), 0.0, 1.0)?;
+        in_range_open_min("alpha_down", f64::from(self.alpha_down), 0.0, 1.0)?;
+        in_range_open_min("alpha_up", f64::from(self.alpha_up), 0.0, 1.0)?;
         if !(0.0..1.0).contains(&self.max_slope) {
-            return Err(GroundParamsError {
-                key: "max_slope",
-                value: f64::from(self.max_slope),
-                reason: "must be in [0, 1)",
-            });
+            return Err(ParamError::new("max_slope", self.max_slope, "in [0, 1)"));
         }
+        // The surface rebuild runs every `surface_every_frames` frames: 0 has no meaning (the
+        // model used to clamp it to 1 silently).
+        at_least(
+            "surface_every_frames",
+            u64::from(self.surface_every_frames),
+            1,
+        )?;
         let cells = 2.0 * self.half_extent_m / self.cell_m;
         if cells > 4096.0 {
-            return Err(GroundParamsError {
-                key: "cell_m",
-                value: f64::from(self.cell_m),
-                reason: "grid would exceed 4096 cells per side; raise cell_m or lower half_extent_m",
-            });
+            return Err(ParamError::new(
+                "cell_m",
+                self.cell_m,
+                "large enough for 2 half_extent_m / cell_m <= 4096 cells per side",
+            ));
         }
         Ok(())
     }

@@ -12,6 +12,7 @@
 //! edge. It stops when the increment is below `convergence_m` (translation, and the rotation times
 //! a 2 m lever arm) at the final gate.
 
+use crate::params::{ParamError, at_least, non_negative, ordered, positive};
 use std::sync::OnceLock;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -19,7 +20,8 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use super::geom::{Pose2, stride_subsample};
 
 /// Parameters of [`icp_bev`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct IcpParams {
     /// Iterations at most, >= 1 (default 30).
     pub max_iterations: usize,
@@ -62,6 +64,24 @@ impl Default for IcpParams {
             point_to_line: false,
             height_weight: 0.0,
         }
+    }
+}
+
+impl IcpParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        at_least("max_iterations", self.max_iterations as u64, 1)?;
+        positive("min_correspondence_m", self.min_correspondence_m)?;
+        ordered(
+            "min_correspondence_m",
+            self.min_correspondence_m,
+            "max_correspondence_m",
+            self.max_correspondence_m,
+        )?;
+        non_negative("convergence_m", self.convergence_m)?;
+        at_least("max_source_points", self.max_source_points as u64, 1)?;
+        positive("max_rotation_rad", self.max_rotation_rad)?;
+        non_negative("height_weight", self.height_weight)
     }
 }
 

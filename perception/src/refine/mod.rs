@@ -46,10 +46,12 @@ pub use traffic::TrafficField;
 
 use crate::discovery::DiscoveredObject;
 use crate::labels::{DetectionBox, DetectionFile, VEHICLE};
+use crate::params::ParamError;
 use crate::track::TrackError;
 
 /// Where a refined box's velocity comes from (offline).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum VelocitySource {
     /// The tracker's Kalman velocity of the frame.
     Kalman,
@@ -62,7 +64,8 @@ pub enum VelocitySource {
 }
 
 /// What the instances of a tracklet are aligned to (offline).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
 pub enum AlignTarget {
     /// The largest instance (the paper's scheme).
     Reference,
@@ -72,7 +75,8 @@ pub enum AlignTarget {
 }
 
 /// Parameters of refinement (offline and online).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct RefineParams {
     /// Tracklets with fewer matched detections are dropped (offline), >= 1.
     pub min_tracklet_hits: u32,
@@ -249,106 +253,205 @@ impl Default for RefineParams {
 
 impl RefineParams {
     /// Checks ranges; the error names the offending key.
-    pub fn validate(&self) -> Result<(), RefineError> {
-        let bad = |key: &'static str, reason: &str| {
-            Err(RefineError::InvalidParam {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let bad = |key: &str, value: &dyn std::fmt::Debug, reason: &str| {
+            Err(ParamError::new(
                 key,
-                reason: reason.to_string(),
-            })
+                format!("{value:?}"),
+                reason.trim_start_matches("must be "),
+            ))
         };
+        self.icp.validate().map_err(|e| e.under("icp"))?;
+        self.online_icp
+            .validate()
+            .map_err(|e| e.under("online_icp"))?;
+        self.pose.validate().map_err(|e| e.under("pose"))?;
+        self.online_pose
+            .validate()
+            .map_err(|e| e.under("online_pose"))?;
         if self.min_tracklet_hits == 0 {
-            return bad("min_tracklet_hits", "must be at least 1");
+            return bad(
+                "min_tracklet_hits",
+                &self.min_tracklet_hits,
+                "must be at least 1",
+            );
         }
         if self.heading_min_moving_frames < 1 {
-            return bad("heading_min_moving_frames", "must be at least 1");
+            return bad(
+                "heading_min_moving_frames",
+                &self.heading_min_moving_frames,
+                "must be at least 1",
+            );
         }
         if !(self.icp.height_weight.is_finite() && self.icp.height_weight >= 0.0) {
-            return bad("icp.height_weight", "must be finite and non-negative");
+            return bad(
+                "icp.height_weight",
+                &self.icp.height_weight,
+                "must be finite and non-negative",
+            );
         }
         if self.icp.max_iterations == 0 {
-            return bad("icp.max_iterations", "must be at least 1");
+            return bad(
+                "icp.max_iterations",
+                &self.icp.max_iterations,
+                "must be at least 1",
+            );
         }
         if !(self.icp.min_correspondence_m > 0.0
             && self.icp.max_correspondence_m >= self.icp.min_correspondence_m)
         {
             return bad(
                 "icp.min_correspondence_m",
+                &self.icp.min_correspondence_m,
                 "must be positive and at most icp.max_correspondence_m",
             );
         }
         if self.max_instance_length_ratio.is_nan() || self.max_instance_length_ratio < 1.0 {
-            return bad("max_instance_length_ratio", "must be at least 1");
+            return bad(
+                "max_instance_length_ratio",
+                &self.max_instance_length_ratio,
+                "must be at least 1",
+            );
         }
         if !(self.pose.huber_m > 0.0 && self.pose.truncate_m >= self.pose.huber_m) {
             return bad(
                 "pose.huber_m",
+                &self.pose.huber_m,
                 "must be positive and at most pose.truncate_m",
             );
         }
         if !(self.voxel_m.is_finite() && self.voxel_m >= 0.0) {
-            return bad("voxel_m", "must be finite and non-negative");
+            return bad("voxel_m", &self.voxel_m, "must be finite and non-negative");
         }
         if self.max_aggregate_points < 16 {
-            return bad("max_aggregate_points", "must be at least 16");
+            return bad(
+                "max_aggregate_points",
+                &self.max_aggregate_points,
+                "must be at least 16",
+            );
         }
         if self.online_max_aggregate_points < 16 {
-            return bad("online_max_aggregate_points", "must be at least 16");
+            return bad(
+                "online_max_aggregate_points",
+                &self.online_max_aggregate_points,
+                "must be at least 16",
+            );
         }
         if self.online_refit_every == 0 {
-            return bad("online_refit_every", "must be at least 1");
+            return bad(
+                "online_refit_every",
+                &self.online_refit_every,
+                "must be at least 1",
+            );
         }
         if (1..3).contains(&self.online_heading_points) {
-            return bad("online_heading_points", "must be 0 (all) or at least 3");
+            return bad(
+                "online_heading_points",
+                &self.online_heading_points,
+                "must be 0 (all) or at least 3",
+            );
         }
         if !(0.5..=1.0).contains(&self.height_quantile) {
-            return bad("height_quantile", "must be in [0.5, 1]");
+            return bad(
+                "height_quantile",
+                &self.height_quantile,
+                "must be in [0.5, 1]",
+            );
         }
         if !(0.0..0.2).contains(&self.extent_quantile) {
-            return bad("extent_quantile", "must be in [0, 0.2)");
+            return bad(
+                "extent_quantile",
+                &self.extent_quantile,
+                "must be in [0, 0.2)",
+            );
         }
         if let Some(q) = self.instance_face_quantile
             && !(q > 0.0 && q <= 0.5)
         {
-            return bad("instance_face_quantile", "must be in (0, 0.5]");
+            return bad(
+                "instance_face_quantile",
+                &self.instance_face_quantile,
+                "must be in (0, 0.5]",
+            );
         }
         if let Some(q) = self.instance_width_quantile
             && !(q > 0.0 && q <= 1.0)
         {
-            return bad("instance_width_quantile", "must be in (0, 1]");
+            return bad(
+                "instance_width_quantile",
+                &self.instance_width_quantile,
+                "must be in (0, 1]",
+            );
         }
         if let Some(b) = self.instance_side_band_m
             && !(b.is_finite() && b > 0.0)
         {
-            return bad("instance_side_band_m", "must be finite and positive");
+            return bad(
+                "instance_side_band_m",
+                &self.instance_side_band_m,
+                "must be finite and positive",
+            );
         }
         if !(self.edge_band_m.is_finite() && self.edge_band_m >= 0.0) {
-            return bad("edge_band_m", "must be finite and non-negative");
+            return bad(
+                "edge_band_m",
+                &self.edge_band_m,
+                "must be finite and non-negative",
+            );
         }
         if !(self.face_slice_m.is_finite() && self.face_slice_m >= 0.0) {
-            return bad("face_slice_m", "must be finite and non-negative");
+            return bad(
+                "face_slice_m",
+                &self.face_slice_m,
+                "must be finite and non-negative",
+            );
         }
         if self.online_velocity_frames.is_some_and(|n| n < 2) {
-            return bad("online_velocity_frames", "must be at least 2");
+            return bad(
+                "online_velocity_frames",
+                &self.online_velocity_frames,
+                "must be at least 2",
+            );
         }
         if let VelocitySource::Centred { half_window: 0 } = self.velocity {
-            return bad("velocity.half_window", "must be at least 1");
+            return bad("velocity.centred.half_window", &0, "must be at least 1");
         }
         if !(self.heading_min_speed_mps.is_finite() && self.heading_min_speed_mps >= 0.0) {
-            return bad("heading_min_speed_mps", "must be finite and non-negative");
+            return bad(
+                "heading_min_speed_mps",
+                &self.heading_min_speed_mps,
+                "must be finite and non-negative",
+            );
         }
         if let Some(m) = self.trajectory_outlier_m
             && !(m.is_finite() && m > 0.0)
         {
-            return bad("trajectory_outlier_m", "must be finite and positive");
+            return bad(
+                "trajectory_outlier_m",
+                &self.trajectory_outlier_m,
+                "must be finite and positive",
+            );
         }
         if !(self.stationary_speed_mps.is_finite() && self.stationary_speed_mps >= 0.0) {
-            return bad("stationary_speed_mps", "must be finite and non-negative");
+            return bad(
+                "stationary_speed_mps",
+                &self.stationary_speed_mps,
+                "must be finite and non-negative",
+            );
         }
         if !(0.0..=1.0).contains(&self.interpolated_score_factor) {
-            return bad("interpolated_score_factor", "must be in [0, 1]");
+            return bad(
+                "interpolated_score_factor",
+                &self.interpolated_score_factor,
+                "must be in [0, 1]",
+            );
         }
         if !(self.score_length_scale.is_finite() && self.score_length_scale > 0.0) {
-            return bad("score_length_scale", "must be finite and positive");
+            return bad(
+                "score_length_scale",
+                &self.score_length_scale,
+                "must be finite and positive",
+            );
         }
         Ok(())
     }
@@ -474,13 +577,8 @@ pub struct RefinedTrack {
 #[derive(Debug, thiserror::Error)]
 pub enum RefineError {
     /// A parameter is out of range.
-    #[error("refinement parameter {key}: {reason}")]
-    InvalidParam {
-        /// The parameter's name.
-        key: &'static str,
-        /// What is wrong with it.
-        reason: String,
-    },
+    #[error(transparent)]
+    InvalidParam(#[from] ParamError),
     /// A tracklet refers to a frame that is not in the frame list.
     #[error("tracklet {track_id}: no frame with stamp {stamp_ns} ns")]
     UnknownFrame {
@@ -502,9 +600,6 @@ pub enum RefineError {
     /// The tracker rejected a frame or its parameters.
     #[error(transparent)]
     Track(#[from] TrackError),
-    /// The discovery parameters are invalid.
-    #[error(transparent)]
-    Ground(#[from] crate::ground::GroundParamsError),
 }
 
 /// The tracklet-level confidence: the mean detection score, times a length term

@@ -7,12 +7,14 @@
 //! `truncate_m` (roof and bonnet points fall inside the footprint, far from every edge, and must
 //! not pull the box). Gauss-Newton with Levenberg damping, from the initial pose.
 
+use crate::params::{ParamError, at_least, non_negative, ordered, positive};
 use nalgebra::{Matrix3, Vector3};
 
 use super::geom::{Pose2, stride_subsample};
 
 /// Parameters of [`fit_fixed_size_pose`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PoseParams {
     /// Gauss-Newton iterations at most (default 10).
     pub max_iterations: usize,
@@ -37,6 +39,17 @@ impl Default for PoseParams {
             max_points: 400,
             damping: 1e-3,
         }
+    }
+}
+
+impl PoseParams {
+    /// Checks ranges; the error names the key, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        at_least("max_iterations", self.max_iterations as u64, 1)?;
+        positive("huber_m", self.huber_m)?;
+        ordered("huber_m", self.huber_m, "truncate_m", self.truncate_m)?;
+        at_least("max_points", self.max_points as u64, 1)?;
+        non_negative("damping", self.damping)
     }
 }
 

@@ -43,6 +43,7 @@ use serde::{Deserialize, Serialize};
 use crate::boxfit::FittedBox;
 use crate::discovery::DiscoveredObject;
 use crate::geom::iou::RotatedBox;
+use crate::params::ParamError;
 
 pub use crate::geom::angle::{align_yaw, wrap_half_pi, wrap_pi};
 pub use kalman::{MeasurementStd, ProcessNoise};
@@ -208,27 +209,36 @@ impl Default for TrackerParams {
 
 impl TrackerParams {
     /// Checks ranges; the error names the offending key.
-    pub fn validate(&self) -> Result<(), TrackError> {
-        let bad = |key: &'static str, reason: &str| {
-            Err(TrackError::InvalidParam {
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let bad = |key: &str, value: &dyn std::fmt::Debug, reason: &str| {
+            Err(ParamError::new(
                 key,
-                reason: reason.to_string(),
-            })
+                format!("{value:?}"),
+                reason.trim_start_matches("must be "),
+            ))
         };
         if !(-1.0..1.0).contains(&self.giou_threshold) {
-            return bad("giou_threshold", "must be in [-1, 1)");
+            return bad("giou_threshold", &self.giou_threshold, "must be in [-1, 1)");
         }
         if self.min_hits == 0 {
-            return bad("min_hits", "must be at least 1");
+            return bad("min_hits", &self.min_hits, "must be at least 1");
         }
         if !(self.max_age_s.is_finite() && self.max_age_s > 0.0) {
-            return bad("max_age_s", "must be finite and positive");
+            return bad("max_age_s", &self.max_age_s, "must be finite and positive");
         }
         if !(self.heading_min_speed_mps.is_finite() && self.heading_min_speed_mps >= 0.0) {
-            return bad("heading_min_speed_mps", "must be finite and non-negative");
+            return bad(
+                "heading_min_speed_mps",
+                &self.heading_min_speed_mps,
+                "must be finite and non-negative",
+            );
         }
         if !(self.init_velocity_std_mps.is_finite() && self.init_velocity_std_mps > 0.0) {
-            return bad("init_velocity_std_mps", "must be finite and positive");
+            return bad(
+                "init_velocity_std_mps",
+                &self.init_velocity_std_mps,
+                "must be finite and positive",
+            );
         }
         let p = &self.process;
         for (key, v) in [
@@ -238,7 +248,7 @@ impl TrackerParams {
             ("process.size_rate_mps", p.size_rate_mps),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(key, "must be finite and non-negative");
+                return bad(key, &v, "must be finite and non-negative");
             }
         }
         let m = &self.measurement;
@@ -251,7 +261,7 @@ impl TrackerParams {
             ("measurement.height_m", m.height_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(key, "must be finite and positive");
+                return bad(key, &v, "must be finite and positive");
             }
         }
         Ok(())
@@ -262,13 +272,8 @@ impl TrackerParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum TrackError {
     /// A parameter is out of range.
-    #[error("tracker parameter {key}: {reason}")]
-    InvalidParam {
-        /// The parameter's name.
-        key: &'static str,
-        /// What is wrong with it.
-        reason: String,
-    },
+    #[error(transparent)]
+    InvalidParam(#[from] ParamError),
     /// The frame's stamp is not after the previous frame's.
     #[error("frame stamp {stamp_ns} ns is not after the previous frame's {last_stamp_ns} ns")]
     StampNotIncreasing {

@@ -389,10 +389,7 @@ fn invalid_params_name_the_key() {
     .unwrap_err();
     assert!(matches!(
         err,
-        TrackError::InvalidParam {
-            key: "min_hits",
-            ..
-        }
+        TrackError::InvalidParam(ParamError { ref key, .. }) if key == "min_hits"
     ));
     let mut params = TrackerParams::default();
     params.measurement.yaw_rad = 0.0;
