@@ -17,6 +17,7 @@ pub mod convert;
 pub mod discovery;
 pub mod edge;
 pub mod method;
+pub mod params;
 pub mod recorder;
 pub mod tracker;
 

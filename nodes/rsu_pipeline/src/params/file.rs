@@ -75,6 +75,16 @@ pub enum ParamError {
     },
 }
 
+impl From<rsu_perception::params::ParamError> for ParamError {
+    /// A stage's range error (its key already the full dotted name) as a params-file error.
+    fn from(e: rsu_perception::params::ParamError) -> Self {
+        Self::Invalid {
+            key: e.key,
+            reason: format!("{} is out of range: must be {}", e.value, e.allowed),
+        }
+    }
+}
+
 impl ParamError {
     /// The offending parameter's dotted name, when the error is about one parameter.
     pub fn key(&self) -> Option<&str> {
@@ -95,7 +105,7 @@ impl ParamError {
 
 /// Parse, don't validate: turns raw params (as loaded) into the node's checked form, once.
 ///
-/// The same check guards runtime `ros2 param set` (see [`crate::RosNode`]).
+/// The same check guards runtime `ros2 param set` (`rsu_node::RosNode`).
 pub trait Validate {
     /// The checked params the node runs with.
     type Valid;
@@ -371,7 +381,7 @@ fn nest(path: &[Value], leaf: Value) -> Value {
 }
 
 /// Overlays `over` on `base`, merging nested mappings key by key.
-fn merge_into(base: &mut Mapping, over: Mapping) {
+pub fn merge_into(base: &mut Mapping, over: Mapping) {
     for (key, value) in over {
         match (base.get_mut(&key), value) {
             (Some(Value::Mapping(b)), Value::Mapping(o)) => merge_into(b, o),

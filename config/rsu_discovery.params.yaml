@@ -1,0 +1,65 @@
+# Params of rsu_discovery: sync of the sensor topics, then object discovery (ground, multi-scale clustering, L-shape boxes, filters, scores).
+# The values are the defaults of the best method (`rsu label --method refined`); a file may give
+# only some keys. Schema: config/rsu_discovery.params.schema.json. Every key is documented in the
+# params struct named there (nodes/rsu_pipeline/src/params.rs and the stages of rsu_perception).
+#   rsu_discovery --ros-args --params-file config/rsu_discovery.params.yaml
+#   rsu label --bag BAG --out DIR --params-file config/rsu_discovery.params.yaml
+/**:
+  ros__parameters:
+    detections_topic: /rsu/detections  # Output topic of the same boxes as vision_msgs/Detection3DArray, absolute
+    discovered_topic: /rsu/discovered  # Output topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute
+    discovery:  # The discovery stages
+      articulation:  # Cutting tractor-trailers into their rigid parts
+        bin_m: 0.25  # Height-profile bin along the length, metres
+        hole_m: 0.5  # Empty bins within this of a measured one are sampling holes, not valleys (they take the...
+        min_dip_m: 0.8  # The valley is at least this much lower than the highest point on each side, metres
+        min_length_m: 14.0  # Boxes at most this long are never split, metres (longer than any rigid bus or trailer)
+        min_part_m: 2.0  # Each part is at least this long, metres (a tractor unit is about 5 m)
+      clusterer: multi_scale  # The clustering scheme
+      filter:  # Vehicle size and point-count bounds
+        max_height_m: 4.6  # Largest height above the local ground, metres
+        max_length_m: 19.0  # Largest length, metres
+        max_points: 200000  # Most points in the cluster
+        max_width_m: 3.0  # Largest width, metres
+        min_height_m: 1.0  # Smallest height above the local ground, metres
+        min_length_m: 2.5  # Smallest length, metres
+        min_points: 10  # Fewest points in the cluster
+        min_width_m: 1.2  # Smallest width, metres
+      # flow: absent, so scene flow is off (a `flow:` mapping with the keys of the schema turns it on)
+      ground:  # Ground model parameters
+        alpha_down: 0.5  # Weight of an observation below the current estimate (fast descent), 0..1
+        alpha_up: 0.02  # Weight of a flat observation above the current estimate (slow rise), 0..1
+        cell_m: 1.0  # Side of a BEV cell, metres
+        flat_spread_m: 0.25  # A cell observation counts as flat when the 90th minus the 10th z percentile is below th...
+        ground_tolerance_m: 0.2  # A point is ground when it lies less than this above the learned surface, metres
+        half_extent_m: 80.0  # Half side of the square region the grid covers around the site origin, metres
+        low_quantile: 0.05  # Per-frame observation of a cell: this quantile of its points' z (0..1)
+        max_slope: 0.08  # Largest road slope the smoothness check tolerates (rise over run)
+        min_cell_points: 3  # Fewest points in a cell for an observation
+        min_frames: 10  # Frames before the learned model replaces the per-frame fallback
+        smooth_radius_cells: 4  # Neighbourhood radius of the smoothness check, cells
+        smooth_step_m: 0.2  # A cell higher than its neighbourhood median by more than this plus `max_slope` times th...
+        surface_every_frames: 10  # Once learned, the classification surface is rebuilt from the running heights every this...
+      lshape:  # Box fitting
+        angle_step_rad: 0.017453292519943295  # Heading search step, radians (> 0, at most pi/2); the default is 1 degree
+        bev_dedup_m: 0.02  # BEV points closer than this grid (metres) count once in the heading search (0: every po...
+        criterion: closeness  # Which criterion scores a heading
+      max_object_height_m: 4.8  # Points higher than this above the learned ground are ignored (tree crowns, facades), me...
+      multi_scale:  # Multi-scale clustering parameters
+        eps_m: 1.0  # DBSCAN radius on the scaled cloud, metres (effective radius at scale `s`: `eps_m / s`)
+        min_points: 5  # Minimum neighbourhood size for a core point (the point itself included), at every scale
+        scales: [2.0, 1.0, 0.5]  # Scales in the order they are run, large to small (each finite and > 0)
+      roi_range_m: 60.0  # Region of interest: BEV distance from the site origin, metres
+      single_scale:  # Single-scale DBSCAN parameters (baselines)
+        eps_m: 0.7  # Neighbourhood radius on the original coordinates at scale 1, metres (inclusive: `d <= e...
+        min_points: 5  # Minimum neighbourhood size (the point itself included) for a core point, as scikit-lear...
+      solidity:  # The solidity check (rays must not pass under an object's own surface)
+        cell_m: 0.4  # Map cell side, metres
+        margin_m: 0.4  # How far below a cell's lowest point a ray must pass to count as running under it, metres
+        max_march_m: 3.0  # BEV distance marched towards the sensor at most, metres
+        max_see_through_share: 0.2  # Objects whose see-through share exceeds this are discarded (1 disables the check)
+        skip_m: 0.3  # BEV distance from the point skipped before marching (its own surface), metres
+      window_frames: 1  # Frames aggregated: the current one plus `window_frames - 1` earlier ones
+    fixed_frame: ""  # The fixed (site) frame the objects are given in; empty: the root of the /tf_static tree
+    max_sync_gap_ms: 50.0  # Largest stamp difference between the sensors of one synchronized frame, milliseconds, i...
+    sensor_topics: ["/ouster/points"]  # Sensor topics (sensor_msgs/PointCloud2), absolute names; one synchronized frame holds o...

@@ -1,0 +1,312 @@
+//! The typed params of the three nodes (`rsu_discovery`, `rsu_tracker`, `rsu_recorder`), as their
+//! ROS 2 params files in `config/` hold them, and the loader both the nodes and `rsu label` use.
+//!
+//! Every struct is `#[serde(default, deny_unknown_fields)]`: a file may give only some keys, a key
+//! no struct knows is an error naming it. Defaults are the best method's (`rsu label --method
+//! refined`). Raw params become checked ones once, by [`Validate`]: the error names the full
+//! dotted key as written in the file (`discovery.multi_scale.eps_m`), its value and its range.
+
+pub mod file;
+
+use std::path::{Path, PathBuf};
+
+use rsu_perception::discovery::DiscoveryParams;
+use rsu_perception::refine::RefineParams;
+use rsu_perception::track::TrackerParams;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use serde_yaml::{Mapping, Value};
+
+pub use file::{ParamError, Validate, check_absolute_topic, check_range};
+
+/// The node names the params files address (`/<name>:` sections; `/**` applies to all three).
+pub const DISCOVERY_NODE: &str = "rsu_discovery";
+/// See [`DISCOVERY_NODE`].
+pub const TRACKER_NODE: &str = "rsu_tracker";
+/// See [`DISCOVERY_NODE`].
+pub const RECORDER_NODE: &str = "rsu_recorder";
+
+/// The largest `max_sync_gap_ms`: one minute (sensors further apart are not one frame).
+pub const MAX_SYNC_GAP_MS: f64 = 60_000.0;
+
+/// Params of `rsu_discovery`: frame sync of the sensor topics, then object discovery.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DiscoveryNodeParams {
+    /// Sensor topics (sensor_msgs/PointCloud2), absolute names; one synchronized frame holds one
+    /// cloud of each. `rsu label` takes the bag's topics (or `--topics`) instead.
+    pub sensor_topics: Vec<String>,
+    /// Output topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute.
+    pub discovered_topic: String,
+    /// Output topic of the same boxes as vision_msgs/Detection3DArray, absolute.
+    pub detections_topic: String,
+    /// The fixed (site) frame the objects are given in; empty: the root of the /tf_static tree.
+    pub fixed_frame: String,
+    /// Largest stamp difference between the sensors of one synchronized frame, milliseconds, in
+    /// [0, 60000].
+    pub max_sync_gap_ms: f64,
+    /// The discovery stages.
+    pub discovery: DiscoveryParams,
+}
+
+impl Default for DiscoveryNodeParams {
+    fn default() -> Self {
+        Self {
+            sensor_topics: vec!["/ouster/points".into()],
+            discovered_topic: "/rsu/discovered".into(),
+            detections_topic: "/rsu/detections".into(),
+            fixed_frame: String::new(),
+            max_sync_gap_ms: 50.0,
+            discovery: DiscoveryParams::default(),
+        }
+    }
+}
+
+/// Params of `rsu_tracker`: tracking and online refinement of the discovered objects.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerNodeParams {
+    /// Input topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute.
+    pub input_topic: String,
+    /// Output topic of the tracked, refined objects, absolute.
+    pub objects_topic: String,
+    /// Output topic of the same boxes as vision_msgs/Detection3DArray, absolute.
+    pub tracked_detections_topic: String,
+    /// Output topic of the RViz / Foxglove markers (visualization_msgs/MarkerArray), absolute.
+    pub markers_topic: String,
+    /// Online refinement of every track's box (false: the tracker's filtered boxes). `rsu label`
+    /// takes it from `--method` (`online` or `tracked`) instead.
+    pub online_refinement: bool,
+    /// The tracker (same values as the recorder's, so tracklets agree).
+    pub tracker: TrackerParams,
+    /// Refinement; the tracker node reads the shared and the `online_*` keys (see
+    /// [`RefineParams`]: each field says whether online, offline or both use it).
+    pub refine: RefineParams,
+}
+
+impl Default for TrackerNodeParams {
+    fn default() -> Self {
+        Self {
+            input_topic: "/rsu/discovered".into(),
+            objects_topic: "/rsu/objects".into(),
+            tracked_detections_topic: "/rsu/tracked_detections".into(),
+            markers_topic: "/rsu/markers".into(),
+            online_refinement: true,
+            tracker: TrackerParams::default(),
+            refine: RefineParams::default(),
+        }
+    }
+}
+
+/// Params of `rsu_recorder`: its own tracker, then offline refinement of whole tracklets.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecorderNodeParams {
+    /// Input topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute.
+    pub input_topic: String,
+    /// The tracker (same values as the tracker node's, so tracklets agree).
+    pub tracker: TrackerParams,
+    /// Refinement; the recorder reads the shared and the offline keys (see [`RefineParams`]).
+    pub refine: RefineParams,
+}
+
+impl Default for RecorderNodeParams {
+    fn default() -> Self {
+        Self {
+            input_topic: "/rsu/discovered".into(),
+            tracker: TrackerParams::default(),
+            refine: RefineParams::default(),
+        }
+    }
+}
+
+/// Params that passed their node's [`Validate`]: the only form the nodes and `rsu label` run with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Valid<P>(P);
+
+impl<P> Valid<P> {
+    /// The checked params.
+    pub fn get(&self) -> &P {
+        &self.0
+    }
+
+    /// The checked params, owned.
+    pub fn into_inner(self) -> P {
+        self.0
+    }
+}
+
+impl<P> std::ops::Deref for Valid<P> {
+    type Target = P;
+    fn deref(&self) -> &P {
+        &self.0
+    }
+}
+
+fn check_topics<'a>(
+    topics: impl IntoIterator<Item = (&'a str, &'a str)>,
+) -> Result<(), ParamError> {
+    for (key, topic) in topics {
+        check_absolute_topic(key, topic)?;
+    }
+    Ok(())
+}
+
+fn stage(
+    result: Result<(), rsu_perception::params::ParamError>,
+    key: &str,
+) -> Result<(), ParamError> {
+    result.map_err(|e| ParamError::from(e.under(key)))
+}
+
+impl Validate for DiscoveryNodeParams {
+    type Valid = Valid<Self>;
+    fn validate(self) -> Result<Valid<Self>, ParamError> {
+        if self.sensor_topics.is_empty() {
+            return Err(ParamError::invalid(
+                "sensor_topics",
+                "at least one sensor topic is needed",
+            ));
+        }
+        for t in &self.sensor_topics {
+            check_absolute_topic("sensor_topics", t)?;
+        }
+        check_topics([
+            ("discovered_topic", self.discovered_topic.as_str()),
+            ("detections_topic", self.detections_topic.as_str()),
+        ])?;
+        if !(self.max_sync_gap_ms.is_finite()
+            && (0.0..=MAX_SYNC_GAP_MS).contains(&self.max_sync_gap_ms))
+        {
+            return Err(ParamError::invalid(
+                "max_sync_gap_ms",
+                format!(
+                    "{} is out of range: must be in [0, {MAX_SYNC_GAP_MS}]",
+                    self.max_sync_gap_ms
+                ),
+            ));
+        }
+        stage(self.discovery.validate(), "discovery")?;
+        Ok(Valid(self))
+    }
+}
+
+impl Validate for TrackerNodeParams {
+    type Valid = Valid<Self>;
+    fn validate(self) -> Result<Valid<Self>, ParamError> {
+        check_topics([
+            ("input_topic", self.input_topic.as_str()),
+            ("objects_topic", self.objects_topic.as_str()),
+            (
+                "tracked_detections_topic",
+                self.tracked_detections_topic.as_str(),
+            ),
+            ("markers_topic", self.markers_topic.as_str()),
+        ])?;
+        stage(self.tracker.validate(), "tracker")?;
+        stage(self.refine.validate(), "refine")?;
+        Ok(Valid(self))
+    }
+}
+
+impl Validate for RecorderNodeParams {
+    type Valid = Valid<Self>;
+    fn validate(self) -> Result<Valid<Self>, ParamError> {
+        check_absolute_topic("input_topic", &self.input_topic)?;
+        stage(self.tracker.validate(), "tracker")?;
+        stage(self.refine.validate(), "refine")?;
+        Ok(Valid(self))
+    }
+}
+
+/// The three nodes' params as `rsu label` reads them from its `--params-file`s.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelParams {
+    /// The discovery node's.
+    pub discovery: Valid<DiscoveryNodeParams>,
+    /// The tracker node's (methods `online` and `tracked`).
+    pub tracker: Valid<TrackerNodeParams>,
+    /// The recorder node's (method `refined`).
+    pub recorder: Valid<RecorderNodeParams>,
+}
+
+/// The top-level keys of a params struct (from its serialized default).
+fn top_keys<P: Serialize + Default>() -> Vec<Value> {
+    match serde_yaml::to_value(P::default()) {
+        Ok(Value::Mapping(m)) => m.into_iter().map(|(k, _)| k).collect(),
+        _ => Vec::new(),
+    }
+}
+
+impl LabelParams {
+    /// Reads params files in order, as rcl merges several `--params-file`s: for each node, every
+    /// section that applies to it (`/**`, then `/<node>`), later files overriding earlier ones key
+    /// by key. A key goes to every node whose params know it (the `tracker` and `refine` keys of
+    /// one file reach both the tracker and the recorder); a key that no node knows is an error
+    /// naming it, as is a value out of range. No files: every node's defaults.
+    pub fn load(files: &[PathBuf]) -> Result<Self, ParamError> {
+        let mut merged = [Mapping::new(), Mapping::new(), Mapping::new()];
+        let nodes = [DISCOVERY_NODE, TRACKER_NODE, RECORDER_NODE];
+        let known = [
+            top_keys::<DiscoveryNodeParams>(),
+            top_keys::<TrackerNodeParams>(),
+            top_keys::<RecorderNodeParams>(),
+        ];
+        for path in files {
+            let text = std::fs::read_to_string(path).map_err(|source| ParamError::Read {
+                path: path.clone(),
+                source,
+            })?;
+            let sections = nodes
+                .iter()
+                .map(|n| file::node_section(&text, path, n))
+                .collect::<Result<Vec<_>, _>>()?;
+            for (i, section) in sections.iter().enumerate() {
+                for key in section.keys() {
+                    if !known.iter().any(|k| k.contains(key)) {
+                        return Err(ParamError::Key {
+                            key: key.as_str().unwrap_or("?").to_owned(),
+                            node: nodes[i].to_owned(),
+                            message: format!(
+                                "unknown parameter in {} (no rsu_discovery, rsu_tracker or \
+                                 rsu_recorder parameter has this name)",
+                                path.display()
+                            ),
+                        });
+                    }
+                }
+            }
+            for (i, section) in sections.into_iter().enumerate() {
+                let own: Mapping = section
+                    .into_iter()
+                    .filter(|(k, _)| known[i].contains(k))
+                    .collect();
+                file::merge_into(&mut merged[i], own);
+            }
+        }
+        let [d, t, r] = merged;
+        Ok(Self {
+            discovery: load_node::<DiscoveryNodeParams>(d, DISCOVERY_NODE)?,
+            tracker: load_node::<TrackerNodeParams>(t, TRACKER_NODE)?,
+            recorder: load_node::<RecorderNodeParams>(r, RECORDER_NODE)?,
+        })
+    }
+}
+
+fn load_node<P>(mapping: Mapping, node: &str) -> Result<P::Valid, ParamError>
+where
+    P: DeserializeOwned + Validate,
+{
+    file::params_from_mapping::<P>(mapping, node)?.validate()
+}
+
+/// Loads and validates one node's params from one file (what a node does at start).
+pub fn load_node_file<P>(path: &Path, node: &str) -> Result<P::Valid, ParamError>
+where
+    P: DeserializeOwned + Validate,
+{
+    file::load_params::<P>(path, node)?.validate()
+}
+
+#[cfg(test)]
+mod tests;
