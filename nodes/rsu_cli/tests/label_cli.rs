@@ -467,3 +467,88 @@ fn a_flipped_byte_in_a_chunk_labels_the_rest_and_exits_with_the_partial_status()
     );
     assert!(labels.meta.contains_key("bag_damage"), "{:?}", labels.meta);
 }
+
+/// A shipped params file of the nodes, `config/NAME`.
+fn config_file(name: &str) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../config")
+        .join(name)
+        .to_str()
+        .unwrap()
+        .to_owned()
+}
+
+#[test]
+fn shipped_params_files_give_byte_identical_labels_to_no_params_file() {
+    let sim = sim_once();
+    let plain = tempfile::tempdir().unwrap();
+    ok(&label(&sim.join("bag"), plain.path(), &[]));
+    let with_files = tempfile::tempdir().unwrap();
+    let discovery = config_file("rsu_discovery.params.yaml");
+    let recorder = config_file("rsu_recorder.params.yaml");
+    ok(&label(
+        &sim.join("bag"),
+        with_files.path(),
+        &["--params-file", &discovery, "--params-file", &recorder],
+    ));
+    let a = std::fs::read(plain.path().join("labels.json")).unwrap();
+    let b = std::fs::read(with_files.path().join("labels.json")).unwrap();
+    assert!(a == b, "labels differ with the shipped params files");
+    // The tracker's file drives `--method online` the same way.
+    let plain = tempfile::tempdir().unwrap();
+    ok(&label(
+        &sim.join("bag"),
+        plain.path(),
+        &["--method", "online"],
+    ));
+    let with_files = tempfile::tempdir().unwrap();
+    let tracker = config_file("rsu_tracker.params.yaml");
+    ok(&label(
+        &sim.join("bag"),
+        with_files.path(),
+        &[
+            "--method",
+            "online",
+            "--params-file",
+            &discovery,
+            "--params-file",
+            &tracker,
+        ],
+    ));
+    let a = std::fs::read(plain.path().join("labels.json")).unwrap();
+    let b = std::fs::read(with_files.path().join("labels.json")).unwrap();
+    assert!(a == b, "online labels differ with the shipped params files");
+}
+
+#[test]
+fn params_file_with_a_misspelled_key_or_a_bad_value_stops_naming_the_key() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    for (yaml, key) in [
+        (
+            "discovery:\n      multi_scale:\n        eps: 1.0\n",
+            "discovery.multi_scale.eps",
+        ),
+        (
+            "discovery:\n      ground:\n        cell_m: -1.0\n",
+            "discovery.ground.cell_m",
+        ),
+        (
+            "refine:\n      online_refit_every: 0\n",
+            "refine.online_refit_every",
+        ),
+    ] {
+        let file = dir.path().join("bad.params.yaml");
+        std::fs::write(&file, format!("/**:\n  ros__parameters:\n    {yaml}")).unwrap();
+        let out = tempfile::tempdir().unwrap();
+        let run = label(
+            &sim.join("bag"),
+            out.path(),
+            &["--params-file", file.to_str().unwrap()],
+        );
+        assert!(!run.status.success(), "{yaml}: accepted");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(stderr.contains(key), "{yaml}: {stderr}");
+        assert!(!out.path().join("labels.json").exists());
+    }
+}

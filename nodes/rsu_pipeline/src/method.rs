@@ -1,9 +1,7 @@
 //! The labeling methods: the paper's pipeline, its ablations and the baselines of its "object
 //! discovery" table, each a preset of the discovery parameters and of the cores after discovery.
 
-use rsu_perception::cluster::DbscanParams;
 use rsu_perception::discovery::{Clusterer, DiscoveryParams};
-use rsu_perception::flow::FlowParams;
 
 /// A labeling method.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -143,8 +141,34 @@ impl Method {
     /// The discovery parameters of the method; `flow` aligns the earlier frames of a multi-frame
     /// window by scene flow (always on for the `-flow` methods, meaningless for 1 frame).
     pub fn params(self, roi_range_m: f32, flow: bool) -> DiscoveryParams {
-        let flow = flow || self == Method::Multiscale3fFlow;
-        let (clusterer, window_frames) = match self {
+        self.apply(
+            DiscoveryParams {
+                roi_range_m,
+                ..DiscoveryParams::default()
+            },
+            flow,
+        )
+    }
+
+    /// The method's preset on top of `base` (e.g. from a params file): the method sets what
+    /// distinguishes it, `clusterer` and `window_frames`, and turns scene flow on for the
+    /// `-flow` methods; every other value stays `base`'s. Scene flow is on when `flow`, the
+    /// method or `base` (a `flow` mapping in the file) asks for it, with `base`'s flow values if it
+    /// has them.
+    pub fn apply(self, base: DiscoveryParams, flow: bool) -> DiscoveryParams {
+        let flow = flow || self == Method::Multiscale3fFlow || base.flow.is_some();
+        let (clusterer, window_frames) = self.preset();
+        DiscoveryParams {
+            clusterer,
+            window_frames,
+            flow: flow.then(|| base.flow.unwrap_or_default()),
+            ..base
+        }
+    }
+
+    /// The clusterer and window length of the method.
+    pub fn preset(self) -> (Clusterer, usize) {
+        match self {
             Method::Refined | Method::Online | Method::Tracked | Method::Multiscale => {
                 (Clusterer::MultiScale, 1)
             }
@@ -152,17 +176,6 @@ impl Method {
             Method::Dbscan1f | Method::Modest2t | Method::Modest3t => (Clusterer::SingleScale, 1),
             Method::Dbscan2f => (Clusterer::SingleScale, 2),
             Method::Dbscan3f => (Clusterer::SingleScale, 3),
-        };
-        DiscoveryParams {
-            clusterer,
-            window_frames,
-            roi_range_m,
-            single_scale: DbscanParams {
-                eps_m: 0.7,
-                min_points: 5,
-            },
-            flow: flow.then(FlowParams::default),
-            ..DiscoveryParams::default()
         }
     }
 }
@@ -183,5 +196,22 @@ mod tests {
             assert_eq!(Method::from_name(m.name()), Some(m));
         }
         assert_eq!(Method::from_name("refine"), None);
+    }
+
+    #[test]
+    fn the_default_discovery_params_are_the_refined_methods() {
+        assert_eq!(
+            Method::Refined.params(60.0, false),
+            DiscoveryParams::default()
+        );
+    }
+
+    #[test]
+    fn every_preset_validates() {
+        for m in Method::ALL {
+            for flow in [false, true] {
+                m.params(60.0, flow).validate().unwrap();
+            }
+        }
     }
 }

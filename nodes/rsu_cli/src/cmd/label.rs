@@ -28,11 +28,10 @@ use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use rsu_perception::discovery::SyncFrame;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
-use rsu_perception::refine::RefineParams;
 use rsu_perception::refine::geom::quantile;
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
-use rsu_perception::track::TrackerParams;
 use rsu_pipeline::convert::{boxes_of_discovered, boxes_of_tracked, from_discovered_msg};
+use rsu_pipeline::params::LabelParams;
 use rsu_pipeline::{
     BagSource, BagSourceOptions, DiscoveredFrame, DiscoveryCore, Flow, LabelSet, RecorderCore,
     Stage, TrackerCore, for_each_frame,
@@ -56,15 +55,29 @@ pub struct Args {
     /// Output directory (created); labels go to DIR/labels.json.
     #[arg(long)]
     pub out: PathBuf,
-    /// Discovery method (the default is the best full pipeline the project has).
+    /// Discovery method (the default is the best full pipeline the project has). The method's
+    /// preset wins over the params files for what distinguishes it: `discovery.clusterer`,
+    /// `discovery.window_frames`, scene flow on for the `-flow` methods, which cores run after
+    /// discovery (the tracker file's `online_refinement` is not read); the files set the rest.
     #[arg(long, value_parser = method_parser(), default_value = "refined")]
     pub method: Method,
+    /// A ROS 2 params file of the nodes (config/rsu_discovery.params.yaml,
+    /// config/rsu_tracker.params.yaml, config/rsu_recorder.params.yaml, or one of your own in the
+    /// same shape); repeatable, merged in order as rcl does (later files win key by key). The
+    /// discovery keys drive discovery, the recorder's `tracker` and `refine` keys the `refined`
+    /// method, the tracker's the `online` and `tracked` methods. The topic keys are not read (the
+    /// bag's topics, or --topics, are the sensors). A misspelled key or an out-of-range value
+    /// stops the run with an error naming the key. Without files: the files' defaults, the same
+    /// values as config/.
+    #[arg(long = "params-file", value_name = "FILE")]
+    pub params_file: Vec<PathBuf>,
     /// Align the earlier frames of a multi-frame window onto the current one by scene flow
     /// (ICP-Flow) before aggregating them, and deskew every point with the flow's velocity and its
     /// capture time.
     #[arg(long)]
     pub flow: bool,
-    /// The fixed (site) frame; default: the site config's, else the root of the /tf_static tree.
+    /// The fixed (site) frame; default: the params file's `fixed_frame` if set, else the site
+    /// config's, else the root of the /tf_static tree.
     #[arg(long)]
     pub fixed_frame: Option<String>,
     /// Sensor topics, comma separated; default: every sensor_msgs/msg/PointCloud2 topic in the bag.
@@ -76,12 +89,14 @@ pub struct Args {
     /// A site description (as `rsu simulate` writes site.yaml) whose sensor poses override /tf_static.
     #[arg(long)]
     pub site: Option<PathBuf>,
-    /// Largest stamp difference between sensors of one synchronized frame, milliseconds.
-    #[arg(long, default_value_t = 50.0)]
-    pub max_sync_gap_ms: f64,
-    /// Region of interest: BEV distance from the site origin, metres.
-    #[arg(long, default_value_t = 60.0)]
-    pub roi_range_m: f32,
+    /// Largest stamp difference between sensors of one synchronized frame, milliseconds; wins over
+    /// the params files' `max_sync_gap_ms` [default: 50, the files' default].
+    #[arg(long)]
+    pub max_sync_gap_ms: Option<f64>,
+    /// Region of interest: BEV distance from the site origin, metres; wins over the params files'
+    /// `discovery.roi_range_m` [default: 60, the files' default].
+    #[arg(long)]
+    pub roi_range_m: Option<f32>,
     /// Frames read first to learn the site's ground model (0: learn while labeling).
     #[arg(long, default_value_t = 30)]
     pub ground_warmup_frames: usize,
@@ -90,9 +105,9 @@ pub struct Args {
     /// frames are held (points and all) and drawn after the last frame.
     #[arg(long)]
     pub render: Option<PathBuf>,
-    /// With --render: every N-th frame.
-    #[arg(long, default_value_t = 10)]
-    pub render_every: usize,
+    /// With --render: every N-th frame, >= 1.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub render_every: u64,
     /// With --render: ground truth to draw beside the labels.
     #[arg(long)]
     pub gt: Option<PathBuf>,
@@ -192,7 +207,7 @@ pub fn render_frame(
 
 /// The largest `--max-sync-gap-ms`: one minute (sensors of one frame further apart than that
 /// are not one frame).
-const MAX_SYNC_GAP_MS: f64 = 60_000.0;
+const MAX_SYNC_GAP_MS: f64 = rsu_pipeline::params::MAX_SYNC_GAP_MS;
 
 /// The cores after discovery, as the method asks.
 enum After {
@@ -202,18 +217,17 @@ enum After {
 }
 
 impl After {
-    fn new(method: Method) -> anyhow::Result<Self> {
-        let params = || (TrackerParams::default(), RefineParams::default());
+    fn new(method: Method, params: &LabelParams) -> anyhow::Result<Self> {
         Ok(match method.stage() {
             Stage::Discovery => After::Discovery,
             Stage::Tracker { online } => {
-                let (t, r) = params();
+                let (t, r) = (params.tracker.tracker, params.tracker.refine);
                 After::Tracker(
                     TrackerCore::new(t, r, online).context("tracking and refinement parameters")?,
                 )
             }
             Stage::Recorder => {
-                let (t, r) = params();
+                let (t, r) = (params.recorder.tracker, params.recorder.refine);
                 After::Recorder(
                     RecorderCore::new(t, r).context("tracking and refinement parameters")?,
                 )
@@ -416,9 +430,7 @@ impl Pass<'_> {
         };
         self.times_ms.push(t.elapsed().as_secs_f64() * 1e3);
         if let Some(dir) = &self.args.render
-            && self
-                .frames
-                .is_multiple_of(self.args.render_every.max(1) as u64)
+            && self.frames.is_multiple_of(self.args.render_every)
         {
             let token = DetectionFile::token(stamp_ns);
             let title = format!(
@@ -482,6 +494,50 @@ impl Pass<'_> {
     }
 }
 
+/// What the run uses after the params files, the command line and the method preset are merged.
+struct Resolved {
+    discovery: rsu_perception::discovery::DiscoveryParams,
+    max_sync_gap_ms: f64,
+    fixed_frame: Option<String>,
+}
+
+/// Merges, in rising precedence: the params files (their defaults where they say nothing), the
+/// command-line values given (`--max-sync-gap-ms`, `--roi-range-m`, `--fixed-frame`), then the
+/// method preset (clusterer, window length, scene flow for the `-flow` methods or `--flow`).
+/// A file value the preset overrides is logged. Without files and flags this is exactly
+/// `Method::params(60, --flow)` with a 50 ms gap, as before params files existed.
+fn resolve(args: &Args, p: &LabelParams) -> anyhow::Result<Resolved> {
+    let mut base = p.discovery.discovery.clone();
+    if let Some(roi) = args.roi_range_m {
+        base.roi_range_m = roi;
+    }
+    let (clusterer, window_frames) = args.method.preset();
+    if !args.params_file.is_empty()
+        && (base.clusterer != clusterer || base.window_frames != window_frames)
+    {
+        tracing::warn!(
+            method = args.method.name(),
+            "--method sets discovery.clusterer = {clusterer:?} and discovery.window_frames = \
+             {window_frames} over the params files' {:?} and {}",
+            base.clusterer,
+            base.window_frames
+        );
+    }
+    let discovery = args.method.apply(base, args.flow);
+    discovery
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}", e.under("discovery")))?;
+    let file_frame = &p.discovery.fixed_frame;
+    Ok(Resolved {
+        discovery,
+        max_sync_gap_ms: args.max_sync_gap_ms.unwrap_or(p.discovery.max_sync_gap_ms),
+        fixed_frame: args
+            .fixed_frame
+            .clone()
+            .or_else(|| (!file_frame.is_empty()).then(|| file_frame.clone())),
+    })
+}
+
 /// Runs `rsu label`.
 pub fn run(args: Args) -> anyhow::Result<Summary> {
     let start = Instant::now();
@@ -490,22 +546,26 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             bail!("--format {f}: unknown output format (supported today: nuscenes)");
         }
     }
-    anyhow::ensure!(
-        args.max_sync_gap_ms.is_finite() && (0.0..=MAX_SYNC_GAP_MS).contains(&args.max_sync_gap_ms),
-        "--max-sync-gap-ms must be in 0..={MAX_SYNC_GAP_MS}, got {}",
-        args.max_sync_gap_ms
-    );
-    anyhow::ensure!(
-        args.roi_range_m.is_finite() && args.roi_range_m > 0.0,
-        "--roi-range-m must be a positive number of metres, got {}",
-        args.roi_range_m
-    );
+    if let Some(gap) = args.max_sync_gap_ms {
+        anyhow::ensure!(
+            gap.is_finite() && (0.0..=MAX_SYNC_GAP_MS).contains(&gap),
+            "--max-sync-gap-ms must be in 0..={MAX_SYNC_GAP_MS}, got {gap}"
+        );
+    }
+    if let Some(roi) = args.roi_range_m {
+        anyhow::ensure!(
+            roi.is_finite() && roi > 0.0,
+            "--roi-range-m must be a positive number of metres, got {roi}"
+        );
+    }
+    let node_params = LabelParams::load(&args.params_file).context("--params-file")?;
+    let resolved = resolve(&args, &node_params)?;
     let mut src = BagSource::open(
         &args.bag,
         &BagSourceOptions {
             topics: args.topics.clone(),
             site: args.site.clone(),
-            fixed_frame: args.fixed_frame.clone(),
+            fixed_frame: resolved.fixed_frame.clone(),
         },
     )?;
     let topics = src.placer.topics().to_vec();
@@ -520,8 +580,9 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         }
         _ => None,
     };
-    let max_gap_ns = (args.max_sync_gap_ms * 1e6).round() as i64;
-    let params = args.method.params(args.roi_range_m, args.flow);
+    let max_gap_ns = (resolved.max_sync_gap_ms * 1e6).round() as i64;
+    let params = resolved.discovery;
+    let roi_range_m = params.roi_range_m;
     let mut core = DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone())
         .context("discovery parameters")?;
 
@@ -537,7 +598,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         );
     }
     if let Some(t) = args.method.traversals() {
-        build_traversals(&mut src, &mut core, args.method, t, args.roi_range_m)?;
+        build_traversals(&mut src, &mut core, args.method, t, roi_range_m)?;
     }
     src.placer.warn = true;
     src.placer.reset_counts();
@@ -547,7 +608,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let mut pass = Pass {
         args: &args,
         gt,
-        after: After::new(args.method)?,
+        after: After::new(args.method, &node_params)?,
         labels: LabelSet::new(),
         times_ms: Vec::new(),
         frames: 0,
