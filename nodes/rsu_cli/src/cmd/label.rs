@@ -515,7 +515,7 @@ fn resolve(args: &Args, p: &LabelParams) -> anyhow::Result<Resolved> {
     if !args.params_file.is_empty()
         && (base.clusterer != clusterer || base.window_frames != window_frames)
     {
-        tracing::warn!(
+        tracing::info!(
             method = args.method.name(),
             "--method sets discovery.clusterer = {clusterer:?} and discovery.window_frames = \
              {window_frames} over the params files' {:?} and {}",
