@@ -72,6 +72,7 @@ impl IcpParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         at_least("max_iterations", self.max_iterations as u64, 1)?;
         positive("min_correspondence_m", self.min_correspondence_m)?;
+        positive("max_correspondence_m", self.max_correspondence_m)?;
         ordered(
             "min_correspondence_m",
             self.min_correspondence_m,

@@ -47,6 +47,7 @@ impl PoseParams {
     pub fn validate(&self) -> Result<(), ParamError> {
         at_least("max_iterations", self.max_iterations as u64, 1)?;
         positive("huber_m", self.huber_m)?;
+        positive("truncate_m", self.truncate_m)?;
         ordered("huber_m", self.huber_m, "truncate_m", self.truncate_m)?;
         at_least("max_points", self.max_points as u64, 1)?;
         non_negative("damping", self.damping)

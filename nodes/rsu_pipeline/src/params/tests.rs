@@ -282,3 +282,88 @@ fn print_defaults() {
         .unwrap()
     );
 }
+
+/// Every numeric leaf of a schema with its bounds: (dotted key, integer?, bounds).
+fn bounded_leaves(s: &Json, prefix: &str, out: &mut Vec<(String, bool, Json)>) {
+    if let Some(props) = s.get("properties").and_then(Json::as_object) {
+        for (k, v) in props {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            if v.get("properties").is_some() {
+                bounded_leaves(v, &key, out);
+            } else if let Some(t) = v.get("type").and_then(Json::as_str)
+                && (t == "number" || t == "integer")
+            {
+                out.push((key, t == "integer", v.clone()));
+            }
+        }
+    }
+}
+
+/// `{a: {b: {c: value}}}` for `a.b.c`.
+fn nested(key: &str, value: serde_yaml::Value) -> Mapping {
+    let mut parts: Vec<&str> = key.split('.').collect();
+    let leaf = parts.pop().unwrap();
+    let mut m = Mapping::new();
+    m.insert(leaf.into(), value);
+    for p in parts.into_iter().rev() {
+        let mut outer = Mapping::new();
+        outer.insert(p.into(), serde_yaml::Value::Mapping(m));
+        m = outer;
+    }
+    m
+}
+
+/// Near misses of the schema's ranges (just past each bound) are validation errors naming the
+/// key: the schema and `validate` agree on every bound the schema states.
+#[test]
+fn values_just_outside_the_schema_ranges_are_errors_naming_the_key() {
+    fn check<P: DeserializeOwned + Validate>(schema: &str, node: &str) -> usize {
+        let mut leaves = Vec::new();
+        bounded_leaves(&schema_params(schema), "", &mut leaves);
+        let mut checked = 0;
+        for (key, integer, s) in leaves {
+            let step = if integer { 1.0 } else { 1e-3 };
+            let mut misses = Vec::new();
+            if let Some(m) = s.get("minimum").and_then(Json::as_f64) {
+                misses.push(m - step);
+            }
+            if let Some(m) = s.get("exclusiveMinimum").and_then(Json::as_f64) {
+                misses.push(m);
+            }
+            if let Some(m) = s.get("maximum").and_then(Json::as_f64) {
+                misses.push(m + step);
+            }
+            if let Some(m) = s.get("exclusiveMaximum").and_then(Json::as_f64) {
+                misses.push(m);
+            }
+            for v in misses {
+                let value = if integer {
+                    serde_yaml::Value::Number((v as i64).into())
+                } else {
+                    serde_yaml::Value::Number(v.into())
+                };
+                let result =
+                    file::params_from_mapping::<P>(nested(&key, value), node).and_then(P::validate);
+                let err = match result {
+                    Ok(_) => panic!("{schema}: {key} = {v} passed validation"),
+                    Err(e) => e,
+                };
+                assert_eq!(
+                    err.key(),
+                    Some(key.as_str()),
+                    "{schema}: {key} = {v}: {err}"
+                );
+                checked += 1;
+            }
+        }
+        checked
+    }
+    let n = check::<DiscoveryNodeParams>("rsu_discovery.params.schema.json", DISCOVERY_NODE)
+        + check::<TrackerNodeParams>("rsu_tracker.params.schema.json", TRACKER_NODE)
+        + check::<RecorderNodeParams>("rsu_recorder.params.schema.json", RECORDER_NODE);
+    assert!(n > 100, "only {n} bounds checked");
+}
