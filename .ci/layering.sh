@@ -15,17 +15,18 @@ labels:
 transform:
 sync:
 stats:
+params:
 geom:         labels
 io:           cloud
 render:       cloud geom labels
-cluster:      cloud
-boxfit:       cloud geom
-ground:       cloud stats
-flow:         cloud cluster geom
-discovery:    boxfit cloud cluster flow geom ground stats sync transform
-track:        boxfit discovery geom labels
+cluster:      cloud params
+boxfit:       cloud geom params
+ground:       cloud params stats
+flow:         cloud cluster geom params
+discovery:    boxfit cloud cluster flow geom ground params stats sync transform
+track:        boxfit discovery geom labels params
 eval:         geom labels
-refine:       boxfit discovery geom ground labels stats track
+refine:       boxfit discovery geom ground labels params stats track
 sim:          cloud labels sync transform
 sim_pipeline: discovery labels refine sim sync track
 '
