@@ -152,18 +152,20 @@ fn a_truncated_bag_labels_the_frames_before_the_damage() {
     assert!(labels.results.keys().all(|k| gt.results.contains_key(k)));
 }
 
-/// Copies the simulated bag, keeping only `keep(topic, index_on_topic)` messages.
-fn filtered_copy(src: &Path, dst: &Path, keep: impl Fn(&str, usize) -> bool) {
+/// Copies a bag message by message: `edit(topic, index_on_topic, data)` may change a message's
+/// bytes and returns how many times to write it (0 drops it). A topic is added with its first
+/// written message, so a topic whose every message is dropped is not in the copy.
+fn rewrite_bag(src: &Path, dst: &Path, mut edit: impl FnMut(&str, usize, &mut Vec<u8>) -> usize) {
     let reader = BagReader::open(src).unwrap();
     let mut w = BagWriter::create(dst, &WriterOptions::default()).unwrap();
     let mut added = std::collections::BTreeSet::new();
     let mut counts = std::collections::BTreeMap::<String, usize>::new();
     for m in reader.messages(&ReadFilter::all()) {
-        let m = m.unwrap();
+        let mut m = m.unwrap();
         let k = counts.entry(m.topic.clone()).or_default();
-        let idx = *k;
+        let copies = edit(&m.topic, *k, &mut m.data);
         *k += 1;
-        if !keep(&m.topic, idx) {
+        if copies == 0 {
             continue;
         }
         if added.insert(m.topic.clone()) {
@@ -176,9 +178,16 @@ fn filtered_copy(src: &Path, dst: &Path, keep: impl Fn(&str, usize) -> bool) {
             w.add_topic(&t.name, &t.type_name, &def, &t.offered_qos_profiles)
                 .unwrap();
         }
-        w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
+        for _ in 0..copies {
+            w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
+        }
     }
     w.finish().unwrap();
+}
+
+/// Copies the simulated bag, keeping only `keep(topic, index_on_topic)` messages.
+fn filtered_copy(src: &Path, dst: &Path, keep: impl Fn(&str, usize) -> bool) {
+    rewrite_bag(src, dst, |t, i, _| usize::from(keep(t, i)));
 }
 
 #[test]
@@ -341,27 +350,7 @@ fn rendered_frames_of_refined_labels_show_the_refined_boxes() {
 
 /// Copies the simulated bag, writing each message `copies(topic, index_on_topic)` times.
 fn copy_with_repeats(src: &Path, dst: &Path, copies: impl Fn(&str, usize) -> usize) {
-    let reader = BagReader::open(src).unwrap();
-    let mut w = BagWriter::create(dst, &WriterOptions::default()).unwrap();
-    for t in reader.topics() {
-        let def = t
-            .message_definition
-            .as_ref()
-            .map(|d| d.text.clone())
-            .unwrap_or_default();
-        w.add_topic(&t.name, &t.type_name, &def, &t.offered_qos_profiles)
-            .unwrap();
-    }
-    let mut counts = std::collections::BTreeMap::<String, usize>::new();
-    for m in reader.messages(&ReadFilter::all()) {
-        let m = m.unwrap();
-        let k = counts.entry(m.topic.clone()).or_default();
-        for _ in 0..copies(&m.topic, *k) {
-            w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
-        }
-        *k += 1;
-    }
-    w.finish().unwrap();
+    rewrite_bag(src, dst, |t, i, _| copies(t, i));
 }
 
 #[test]
@@ -472,38 +461,22 @@ fn a_flipped_byte_in_a_chunk_labels_the_rest_and_exits_with_the_partial_status()
 fn a_sensor_whose_stamps_jump_an_hour_ahead_costs_only_its_own_messages() {
     let sim = sim_once();
     let dir = tempfile::tempdir().unwrap();
-    let src = BagReader::open(&sim.join("bag")).unwrap();
-    let bag = dir.path().join("jump.mcap");
-    let mut w = BagWriter::create(&bag, &WriterOptions::default()).unwrap();
-    let clouds: Vec<String> = src
+    let clouds: Vec<String> = BagReader::open(&sim.join("bag"))
+        .unwrap()
         .topics()
         .iter()
         .filter(|t| t.type_name == "sensor_msgs/msg/PointCloud2")
         .map(|t| t.name.clone())
         .collect();
-    for t in src.topics() {
-        let def = t
-            .message_definition
-            .as_ref()
-            .map(|d| d.text.clone())
-            .unwrap_or_default();
-        w.add_topic(&t.name, &t.type_name, &def, &t.offered_qos_profiles)
-            .unwrap();
-    }
-    let mut k = 0;
-    for m in src.messages(&ReadFilter::all()) {
-        let mut m = m.unwrap();
-        if m.topic == clouds[1] {
-            if (10..20).contains(&k) {
-                // header.stamp.sec follows the 4-byte CDR encapsulation header.
-                let sec = i32::from_le_bytes(m.data[4..8].try_into().unwrap()) + 3600;
-                m.data[4..8].copy_from_slice(&sec.to_le_bytes());
-            }
-            k += 1;
+    let bag = dir.path().join("jump.mcap");
+    rewrite_bag(&sim.join("bag"), &bag, |t, i, data| {
+        if t == clouds[1] && (10..20).contains(&i) {
+            // header.stamp.sec follows the 4-byte CDR encapsulation header.
+            let sec = i32::from_le_bytes(data[4..8].try_into().unwrap()) + 3600;
+            data[4..8].copy_from_slice(&sec.to_le_bytes());
         }
-        w.write(&m.topic, m.log_time_ns, &m.data).unwrap();
-    }
-    w.finish().unwrap();
+        1
+    });
     let out = dir.path().join("labels");
     let res = label(&bag, &out, &["--method", "multiscale"]);
     ok(&res);

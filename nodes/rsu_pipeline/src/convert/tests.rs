@@ -103,19 +103,24 @@ proptest! {
     }
 }
 
+/// A car-sized box at the origin.
+fn car_box() -> FittedBox {
+    FittedBox {
+        centre: [0.0; 3],
+        length_m: 4.0,
+        width_m: 2.0,
+        height_m: 1.5,
+        yaw: 0.0,
+        criterion_value: 0.0,
+    }
+}
+
 #[test]
 fn source_sensors_are_the_sorted_frame_ids_of_the_sources() {
     let f = ObjectFrame {
         stamp_ns: 5,
         objects: vec![DiscoveredObject {
-            fitted: FittedBox {
-                centre: [0.0; 3],
-                length_m: 4.0,
-                width_m: 2.0,
-                height_m: 1.5,
-                yaw: 0.0,
-                criterion_value: 0.0,
-            },
+            fitted: car_box(),
             score: 0.5,
             num_points: 3,
             num_sensors: 2,
@@ -135,14 +140,7 @@ fn rejects_an_object_cloud_with_a_foreign_layout() {
     let f = ObjectFrame {
         stamp_ns: 5,
         objects: vec![DiscoveredObject {
-            fitted: FittedBox {
-                centre: [0.0; 3],
-                length_m: 4.0,
-                width_m: 2.0,
-                height_m: 1.5,
-                yaw: 0.0,
-                criterion_value: 0.0,
-            },
+            fitted: car_box(),
             score: 0.5,
             num_points: 2,
             num_sensors: 1,
