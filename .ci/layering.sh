@@ -12,6 +12,7 @@
 ALLOWED='
 cloud:
 labels:
+openlabel:
 transform:
 sync:
 stats:
@@ -26,7 +27,8 @@ flow:         cloud cluster geom params
 discovery:    boxfit cloud cluster flow geom ground params stats sync transform
 track:        boxfit discovery geom labels params
 eval:         geom labels
-export:       labels
+export:       labels openlabel
+dataset:      labels openlabel
 refine:       boxfit discovery geom ground labels params stats track
 sim:          cloud labels sync transform
 sim_pipeline: discovery labels refine sim sync track

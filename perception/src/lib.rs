@@ -6,6 +6,7 @@
 pub mod boxfit;
 pub mod cloud;
 pub mod cluster;
+pub mod dataset;
 pub mod discovery;
 pub mod eval;
 pub mod export;
@@ -14,6 +15,7 @@ pub mod geom;
 pub mod ground;
 pub mod io;
 pub mod labels;
+pub mod openlabel;
 pub mod params;
 pub mod refine;
 pub mod render;

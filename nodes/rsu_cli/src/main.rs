@@ -1,4 +1,4 @@
-//! `rsu`: the CLI of rsu-autolabel (simulate, label, eval, render, demo, and the bag player `play`).
+//! `rsu`: the CLI of rsu-autolabel (simulate, import, label, eval, render, demo, and the bag player `play`).
 //!
 //! Each subcommand lives in `cmd/<name>.rs` as an `Args` struct (clap) and a `run(args)` function,
 //! so tests and other commands (`demo`) can call them directly.
@@ -32,6 +32,12 @@ enum Command {
     /// cover the frames before the damage (labels.json is written, with `meta.bag_error`), 1 on
     /// an error (nothing written).
     Label(cmd::label::Args),
+    /// A public dataset (TUMTraf) into a bag with /tf_static and gt.json in the site frame: writes
+    /// DIR/bag and DIR/gt.json.
+    ///
+    /// Exit status: 0 when every point cloud was imported, 3 when some could not be read (they are
+    /// named in the log and left out with their ground truth), 1 on an error.
+    Import(cmd::import::Args),
     /// The main job on the embedded default: simulate, label with every method, evaluate, print the table.
     Demo(cmd::demo::Args),
     /// Bird's-eye PNG of one frame of a bag with GT and predicted boxes.
@@ -64,6 +70,7 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Simulate(args) => cmd::simulate::run(args).map(|_| true),
         Command::Eval(args) => cmd::eval::run(args).map(|()| true),
         Command::Label(args) => cmd::label::run(args).map(|s| s.complete()),
+        Command::Import(args) => cmd::import::run(args).map(|s| s.complete()),
         Command::Demo(args) => cmd::demo::run(args).map(|_| true),
         Command::Render(args) => cmd::render::run(args).map(|()| true),
         Command::Topics(args) => cmd::topics::run(args).map(|()| true),

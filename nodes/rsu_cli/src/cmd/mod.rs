@@ -2,6 +2,7 @@
 
 pub mod demo;
 pub mod eval;
+pub mod import;
 pub mod inspect;
 pub mod label;
 pub mod play;

@@ -103,7 +103,7 @@ struct Encoded {
 
 /// The simulator's cloud as the codec's cloud: the same four channels, moved, not copied
 /// (`rsu_msgs` and `rsu_perception` do not depend on each other, so each has its own cloud type).
-fn wire_cloud(cloud: Cloud) -> pointcloud2::Cloud {
+pub(crate) fn wire_cloud(cloud: Cloud) -> pointcloud2::Cloud {
     let Cloud {
         xyz,
         intensity,
