@@ -146,6 +146,16 @@ pub struct EvalResult {
     pub precision_bev_iou03: f64,
     /// BEV IoU recall per GT length bucket (`"l<5m"`, `"5m<=l<8m"`, `"l>=8m"`).
     pub recall_bev_iou03_by_length: BTreeMap<String, BucketRecall>,
+    /// BEV IoU recall per GT point count (`num_pts`: `"pts<20"`, `"20<=pts<50"`,
+    /// `"50<=pts<150"`, `"pts>=150"`; GT without a count is in none).
+    #[serde(default)]
+    pub recall_bev_iou03_by_points: BTreeMap<String, BucketRecall>,
+    /// BEV IoU recall per GT range from the site origin (`"r<20m"`, `"20m<=r<40m"`, `"r>=40m"`).
+    #[serde(default)]
+    pub recall_bev_iou03_by_range: BTreeMap<String, BucketRecall>,
+    /// In-range predictions not matched at BEV IoU >= the threshold, per GT sample (frame).
+    #[serde(default)]
+    pub false_boxes_bev_iou03_per_frame: f64,
     /// In-range GT boxes of the class.
     pub n_gt: usize,
     /// In-range predictions of the class.
@@ -326,6 +336,57 @@ pub enum EvalError {
 /// GT length buckets of the per-size recall, `(name, upper bound exclusive)`.
 const LENGTH_BUCKETS_M: [(&str, f64); 3] =
     [("l<5m", 5.0), ("5m<=l<8m", 8.0), ("l>=8m", f64::INFINITY)];
+/// GT point-count buckets (`num_pts`; boxes without a count are left out of these).
+const POINT_BUCKETS: [(&str, f64); 4] = [
+    ("pts<20", 20.0),
+    ("20<=pts<50", 50.0),
+    ("50<=pts<150", 150.0),
+    ("pts>=150", f64::INFINITY),
+];
+/// GT range buckets (BEV distance from the site origin).
+const RANGE_BUCKETS_M: [(&str, f64); 3] = [
+    ("r<20m", 20.0),
+    ("20m<=r<40m", 40.0),
+    ("r>=40m", f64::INFINITY),
+];
+
+/// BEV recall per bucket of `key(gt box)` (`None`: the box is in no bucket).
+fn bucket_recall(
+    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
+    matched: &BTreeMap<String, Vec<bool>>,
+    buckets: &[(&str, f64)],
+    key: impl Fn(&DetectionBox) -> Option<f64>,
+) -> BTreeMap<String, BucketRecall> {
+    let mut out: BTreeMap<String, BucketRecall> = buckets
+        .iter()
+        .map(|(name, _)| {
+            let empty = BucketRecall {
+                n_gt: 0,
+                n_matched: 0,
+                recall: 0.0,
+            };
+            (name.to_string(), empty)
+        })
+        .collect();
+    for (token, boxes) in gt_kept {
+        for (gi, b) in boxes.iter().enumerate() {
+            let Some(v) = key(b) else { continue };
+            let Some((name, _)) = buckets.iter().find(|(_, upper)| v < *upper) else {
+                continue;
+            };
+            if let Some(bucket) = out.get_mut(*name) {
+                bucket.n_gt += 1;
+                if matched.get(*token).is_some_and(|f| f[gi]) {
+                    bucket.n_matched += 1;
+                }
+            }
+        }
+    }
+    for bucket in out.values_mut() {
+        bucket.recall = fraction(bucket.n_matched, bucket.n_gt);
+    }
+    out
+}
 
 fn check_box(side: &'static str, b: &DetectionBox, index: usize) -> Result<(), EvalError> {
     let non_finite = |field| EvalError::NonFinite {
@@ -520,36 +581,14 @@ pub fn evaluate(
         m.values().map(|v| v.iter().filter(|&&t| t).count()).sum()
     };
     let n_bev = count(&bev);
-    let mut by_length: BTreeMap<String, BucketRecall> = LENGTH_BUCKETS_M
-        .iter()
-        .map(|(name, _)| {
-            (
-                name.to_string(),
-                BucketRecall {
-                    n_gt: 0,
-                    n_matched: 0,
-                    recall: 0.0,
-                },
-            )
-        })
-        .collect();
-    for (token, boxes) in &gt_kept {
-        for (gi, b) in boxes.iter().enumerate() {
-            let name = LENGTH_BUCKETS_M
-                .iter()
-                .find(|(_, upper)| b.size[1] < *upper)
-                .map_or(LENGTH_BUCKETS_M[2].0, |(n, _)| n);
-            if let Some(bucket) = by_length.get_mut(name) {
-                bucket.n_gt += 1;
-                if bev.get(*token).is_some_and(|f| f[gi]) {
-                    bucket.n_matched += 1;
-                }
-            }
-        }
-    }
-    for bucket in by_length.values_mut() {
-        bucket.recall = fraction(bucket.n_matched, bucket.n_gt);
-    }
+    let by_length = bucket_recall(&gt_kept, &bev, &LENGTH_BUCKETS_M, |b| Some(b.size[1]));
+    let by_points = bucket_recall(&gt_kept, &bev, &POINT_BUCKETS, |b| b.num_pts.map(f64::from));
+    let by_range = bucket_recall(&gt_kept, &bev, &RANGE_BUCKETS_M, |b| {
+        Some(b.translation[0].hypot(b.translation[1]))
+    });
+    // Frames: every GT sample (a sample without in-range GT still counts as a frame).
+    let n_frames = gt.results.len();
+    let n_false = preds.len() - n_bev; // one-to-one: a matched GT is a matched prediction
 
     Ok(EvalResult {
         map,
@@ -565,6 +604,13 @@ pub fn evaluate(
         recall_3d_iou03: fraction(count(&full), n_gt),
         precision_bev_iou03: fraction(n_bev, preds.len()),
         recall_bev_iou03_by_length: by_length,
+        recall_bev_iou03_by_points: by_points,
+        recall_bev_iou03_by_range: by_range,
+        false_boxes_bev_iou03_per_frame: if n_frames == 0 {
+            0.0
+        } else {
+            n_false as f64 / n_frames as f64
+        },
         n_gt,
         n_pred: preds.len(),
         moving,
@@ -610,6 +656,27 @@ pub fn table(r: &EvalResult) -> String {
             b.n_gt
         );
     }
+    let points: Vec<&str> = POINT_BUCKETS.iter().map(|(n, _)| *n).collect();
+    let ranges: Vec<&str> = RANGE_BUCKETS_M.iter().map(|(n, _)| *n).collect();
+    for (title, buckets, order) in [
+        ("points", &r.recall_bev_iou03_by_points, points),
+        ("range", &r.recall_bev_iou03_by_range, ranges),
+    ] {
+        let row: Vec<String> = order
+            .iter()
+            .filter_map(|name| buckets.get(*name).map(|b| (name, b)))
+            .filter(|(_, b)| b.n_gt > 0)
+            .map(|(name, b)| format!("{name} {}/{}", b.n_matched, b.n_gt))
+            .collect();
+        if !row.is_empty() {
+            let _ = writeln!(s, "    recall BEV by {title:<6} {}", row.join("  "));
+        }
+    }
+    let _ = writeln!(
+        s,
+        "  false boxes per frame (BEV IoU < 0.3) {:.2}",
+        r.false_boxes_bev_iou03_per_frame
+    );
     let m = &r.moving;
     let _ = writeln!(
         s,
@@ -808,6 +875,45 @@ mod tests {
         assert_eq!(b["5m<=l<8m"].n_gt, 0);
         assert!((r.recall_bev_iou03 - 0.2).abs() < 1e-12);
         assert_eq!(r.precision_bev_iou03, 1.0);
+    }
+
+    #[test]
+    fn recall_is_split_by_points_and_range_and_false_boxes_are_counted_per_frame() {
+        // GT ranges 5.8, 13.9, 20.4, 42.4 m; point counts 10, 60, unknown, 200.
+        let mut gt = scene();
+        for (b, n) in gt
+            .results
+            .values_mut()
+            .flatten()
+            .zip([Some(10), Some(60), None, Some(200)])
+        {
+            b.num_pts = n;
+        }
+        // Predict the two of sample 100 and one far-off false box in sample 200.
+        let mut pred = file(vec![
+            car("100", 5.0, 3.0, 0.2, 0.9),
+            car("100", -12.0, 7.0, 1.7, 0.8),
+            car("200", -30.0, -30.0, 0.0, 0.7),
+        ]);
+        pred.results.get_mut("200").unwrap()[0].translation = [-30.0, -30.0, 0.8];
+        let r = evaluate(&gt, &pred, &EvalConfig::default()).unwrap();
+        let n = |m: &BTreeMap<String, BucketRecall>, k: &str| (m[k].n_matched, m[k].n_gt);
+        let p = &r.recall_bev_iou03_by_points;
+        assert_eq!(n(p, "pts<20"), (1, 1));
+        assert_eq!(n(p, "50<=pts<150"), (1, 1));
+        assert_eq!(n(p, "pts>=150"), (0, 1));
+        assert_eq!(n(p, "20<=pts<50"), (0, 0));
+        let g = &r.recall_bev_iou03_by_range;
+        assert_eq!(n(g, "r<20m"), (2, 2));
+        assert_eq!(n(g, "20m<=r<40m"), (0, 1));
+        assert_eq!(n(g, "r>=40m"), (0, 1));
+        // 3 in-range predictions, 2 matched, over 2 frames.
+        assert!((r.false_boxes_bev_iou03_per_frame - 0.5).abs() < 1e-12);
+        assert!(
+            table(&r).contains("recall BEV by points pts<20 1/1"),
+            "{}",
+            table(&r)
+        );
     }
 
     #[test]

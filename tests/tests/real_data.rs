@@ -1,0 +1,175 @@
+//! Real roadside data end to end (issue 16's validation set): every TUMTraf frame in
+//! `../shared/data` -> `rsu import tumtraf` (bag with /tf_static, gt.json in `s110_base`) ->
+//! `rsu label` (the default method, and single-frame multi-scale discovery) -> `rsu eval --json`;
+//! prints recall by GT point count and range and the false boxes per frame.
+//!
+//! What it holds (data the project did not make, so these are real checks of the import): the
+//! bag's frames are the ground truth's frames, and each labeled vehicle's box, placed in the site
+//! frame through the calibration, contains the number of points its `num_points` attribute says.
+//! The label-quality targets of issue 16 are printed, not asserted (they are not met yet).
+//!
+//! Skips with a message when `../shared/data` (or `RSU_SHARED_DATA`) is absent.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rsu_e2e::suite::{bin_dir, rsu};
+use rsu_e2e::workspace_root;
+use rsu_perception::labels::{DetectionFile, VEHICLE};
+use rsu_pipeline::{BagSource, BagSourceOptions, FrameAssembler, for_each_frame};
+
+fn shared_data() -> PathBuf {
+    std::env::var_os("RSU_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace_root().join("../shared/data"))
+}
+
+/// `rsu eval --json` of `pred` against `gt`.
+fn eval(bins: &Path, gt: &Path, pred: &Path) -> serde_json::Value {
+    let out = Command::new(bins.join("rsu"))
+        .args(["eval", "--json", "--gt"])
+        .arg(gt)
+        .arg("--pred")
+        .arg(pred)
+        .output()
+        .expect("runs rsu eval");
+    assert!(
+        out.status.success(),
+        "rsu eval: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("rsu eval --json prints JSON")
+}
+
+fn buckets(v: &serde_json::Value, key: &str) -> String {
+    v[key]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .filter(|(_, b)| b["n_gt"].as_u64() > Some(0))
+                .map(|(k, b)| format!("{k} {}/{}", b["n_matched"], b["n_gt"]))
+                .collect::<Vec<_>>()
+                .join("  ")
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
+    let src = shared_data().join("tumtraf_s110_south");
+    if !src.is_dir() {
+        eprintln!(
+            "skipped: {} is absent (the real LiDAR samples; set RSU_SHARED_DATA to their folder)",
+            src.display()
+        );
+        return;
+    }
+    let bins = bin_dir();
+    assert!(bins.join("rsu").is_file(), "cargo test builds rsu");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let tum = dir.path().join("tum");
+    rsu(
+        &bins,
+        &[
+            "import",
+            "tumtraf",
+            "--src",
+            &src.display().to_string(),
+            "--out",
+            &tum.display().to_string(),
+            "--quiet",
+        ],
+    );
+    let gt = DetectionFile::read(&tum.join("gt.json")).expect("gt.json");
+    assert_eq!(gt.meta["site_frame"], "s110_base");
+
+    // Every bag frame is a GT frame, and each vehicle box holds its labeled points.
+    let mut bag =
+        BagSource::open(&tum.join("bag"), &BagSourceOptions::default()).expect("opens the bag");
+    let mut asm = FrameAssembler::new(bag.placer.topics().to_vec(), 50_000_000);
+    let mut frames = 0;
+    let mut checked = 0;
+    for_each_frame(&mut bag, &mut asm, None, |f| {
+        frames += 1;
+        let token = DetectionFile::token(f.stamp_ns);
+        let boxes = gt
+            .results
+            .get(&token)
+            .unwrap_or_else(|| panic!("bag frame {token} is not in gt.json"));
+        for b in boxes.iter().filter(|b| b.detection_name == VEHICLE) {
+            let Some(labeled) = b.num_pts.filter(|n| *n >= 20) else {
+                continue;
+            };
+            let (s, c) = (b.yaw().sin(), b.yaw().cos());
+            let [w, l, h] = b.size;
+            let inside = f
+                .clouds
+                .iter()
+                .flat_map(|c| c.xyz_site.iter())
+                .filter(|p| {
+                    let d = [
+                        f64::from(p[0]) - b.translation[0],
+                        f64::from(p[1]) - b.translation[1],
+                        f64::from(p[2]) - b.translation[2],
+                    ];
+                    let (x, y) = (c * d[0] + s * d[1], -s * d[0] + c * d[1]);
+                    x.abs() <= l / 2.0 && y.abs() <= w / 2.0 && d[2].abs() <= h / 2.0
+                })
+                .count();
+            let ratio = inside as f64 / f64::from(labeled);
+            assert!(
+                (0.9..=1.25).contains(&ratio),
+                "{token}: box {:?} holds {inside} points, its label says {labeled}",
+                b.track_id
+            );
+            checked += 1;
+        }
+        Ok(())
+    })
+    .expect("reads the bag");
+    assert_eq!(frames, gt.results.len());
+    assert!(
+        checked >= 5,
+        "only {checked} vehicle boxes with >= 20 points"
+    );
+
+    let mut report = Vec::new();
+    for method in ["refined", "multiscale"] {
+        let out = dir.path().join(method);
+        rsu(
+            &bins,
+            &[
+                "label",
+                "--bag",
+                &tum.join("bag").display().to_string(),
+                "--out",
+                &out.display().to_string(),
+                "--method",
+                method,
+                "--quiet",
+            ],
+        );
+        let labels = DetectionFile::read(&out.join("labels.json")).expect("labels.json");
+        // A bag shorter than the window still labels every frame.
+        assert_eq!(
+            labels.results.keys().collect::<Vec<_>>(),
+            gt.results.keys().collect::<Vec<_>>(),
+            "{method}"
+        );
+        let v = eval(&bins, &tum.join("gt.json"), &out.join("labels.json"));
+        report.push(format!(
+            "{method:<10} GT {} pred {}  recall BEV0.3 {:.2}  precision {:.2}  false boxes/frame {:.2}\n           by points: {}\n           by range:  {}",
+            v["n_gt"],
+            v["n_pred"],
+            v["recall_bev_iou03"].as_f64().unwrap_or(0.0),
+            v["precision_bev_iou03"].as_f64().unwrap_or(0.0),
+            v["false_boxes_bev_iou03_per_frame"].as_f64().unwrap_or(0.0),
+            buckets(&v, "recall_bev_iou03_by_points"),
+            buckets(&v, "recall_bev_iou03_by_range"),
+        ));
+    }
+    eprintln!(
+        "TUMTraf S110 real frames ({frames}; {checked} vehicle boxes checked against their point counts), within 50 m:\n{}",
+        report.join("\n")
+    );
+}
