@@ -112,3 +112,35 @@ fn openpcdet_export_loads_as_customdataset_does_and_reruns_resume() {
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }
+
+#[test]
+fn kitti_export_reads_back_through_its_calibration_as_the_labels() {
+    let bins = suite_bins().unwrap_or_else(|e| panic!("{e}"));
+    let Some(python) = python_with("numpy") else {
+        eprintln!("skipping: RSU_PYTHON with numpy is needed (tests/setup_env.sh makes it)");
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sim = dir.path().join("sim");
+    simulate(&bins, &sim, 2.0, 8);
+    let out = dir.path().join("out");
+    label(&bins, &sim.join("bag"), &out, "kitti,openpcdet");
+    let res = Command::new(&python)
+        .arg(workspace_root().join("tests/python/check_kitti.py"))
+        .arg(out.join("kitti"))
+        .arg(out.join("labels.json"))
+        .output()
+        .expect("runs python");
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
+    assert_eq!(v["frames"], 20, "{v}");
+    assert!(v["boxes"].as_u64().unwrap() > 20, "{v}");
+    // The KITTI points are the OpenPCDet points: the same float32 rows, no header.
+    let npy = std::fs::read(out.join("openpcdet/points/bag_000005.npy")).unwrap();
+    let bin = std::fs::read(out.join("kitti/velodyne/bag_000005.bin")).unwrap();
+    assert_eq!(&npy[npy.len() - bin.len()..], bin.as_slice());
+}

@@ -1,6 +1,8 @@
 //! Training-dataset exports of labeled frames (issue 18): the layouts detector frameworks load.
 //!
-//! - [`openpcdet`]: OpenPCDet's custom dataset (`points/*.npy`, `labels/*.txt`, `ImageSets/`).
+//! - [`frames`]: per-frame datasets, OpenPCDet's custom layout (`points/*.npy`, `labels/*.txt`,
+//!   `ImageSets/`) and the KITTI object layout (`velodyne/`, `label_2/`, `calib/`, conventions in
+//!   [`kitti`]).
 //! - [`nuscenes_tracking`]: nuScenes tracking results (`tracking_id`, `tracking_name`,
 //!   `tracking_score`).
 //!
@@ -8,8 +10,9 @@
 //! crash or Ctrl-C leaves whole files only; a re-run into the same folder replaces what it wrote
 //! before and never duplicates a frame.
 
+pub mod frames;
+pub mod kitti;
 pub mod nuscenes_tracking;
-pub mod openpcdet;
 
 use std::io::Write as _;
 use std::path::Path;

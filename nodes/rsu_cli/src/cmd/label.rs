@@ -27,7 +27,7 @@ use anyhow::{Context as _, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use rsu_perception::discovery::SyncFrame;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
-use rsu_perception::export::openpcdet::{self, OpenPcdetExport};
+use rsu_perception::export::frames::{self, Layout};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
@@ -87,7 +87,8 @@ pub struct Args {
     pub topics: Vec<String>,
     /// Output formats, comma separated: `nuscenes` (DIR/labels.json, always written),
     /// `nuscenes-tracking` (DIR/nuscenes-tracking/results.json: tracked boxes with tracking_id)
-    /// and `openpcdet` (DIR/openpcdet/: OpenPCDet's custom dataset, points and labels per frame).
+    /// `openpcdet` (DIR/openpcdet/: OpenPCDet's custom dataset, points and labels per frame) and
+    /// `kitti` (DIR/kitti/: KITTI object layout, velodyne/ label_2/ calib/, camera-free).
     #[arg(long, value_delimiter = ',', default_value = "nuscenes")]
     pub format: Vec<String>,
     /// Seed of the dataset exports' train/val split (whole sequences, never single frames).
@@ -595,18 +596,24 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let topics = src.placer.topics().to_vec();
     let fixed_frame = src.placer.fixed_frame().to_owned();
     check_writable(&args.out, &["labels.json", "ground_model.json"])?;
-    let mut export = if args.format.iter().any(|f| f == "openpcdet") {
-        let root = args.out.join("openpcdet");
-        let sequence = openpcdet::sequence_name(&args.bag);
+    let mut export = Vec::new();
+    for layout in [Layout::OpenPcdet, Layout::Kitti] {
+        if args.format.iter().any(|f| f == layout.name()) {
+            let root = args.out.join(layout.name());
+            let sequence = frames::sequence_name(&args.bag);
+            let exp = frames::FrameExport::create(
+                layout,
+                &root,
+                &sequence,
+                &args.bag.display().to_string(),
+            )
+            .with_context(|| format!("--format {}", layout.name()))?;
+            export.push(FrameExport { exp, next: 0 });
+        }
+    }
+    if !export.is_empty() {
         src.placer.keep_intensity();
-        Some(FrameExport {
-            exp: OpenPcdetExport::create(&root, &sequence, &args.bag.display().to_string())
-                .context("--format openpcdet")?,
-            next: 0,
-        })
-    } else {
-        None
-    };
+    }
     if let Some(r) = &args.render {
         check_writable(r, &[])?;
     }
@@ -679,18 +686,14 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     };
     let bag_error = src.for_each_input(|input| {
         for frame in core.assemble(input)? {
-            if let Some(e) = &mut export {
-                e.push(&frame)?;
-            }
+            push_exports(&mut export, &frame)?;
             let t = Instant::now();
             pass.frame(core.discover(frame), t)?;
         }
         Ok(Flow::Continue)
     })?;
     for frame in core.finish_sync() {
-        if let Some(e) = &mut export {
-            e.push(&frame)?;
-        }
+        push_exports(&mut export, &frame)?;
         let t = Instant::now();
         pass.frame(core.discover(frame), t)?;
     }
@@ -748,7 +751,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         }
         tracing::info!(frames = s.frames, boxes = s.boxes, path = %path.display(), "nuScenes tracking results written");
     }
-    if let Some(e) = export {
+    if !export.is_empty() {
         let run = json!({
             "method": args.method.name(),
             "bag": args.bag.display().to_string(),
@@ -759,19 +762,27 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             "tracker": serde_json::to_value(&*node_params.tracker).unwrap_or_default(),
             "recorder": serde_json::to_value(&*node_params.recorder).unwrap_or_default(),
         });
-        let s = e
-            .exp
-            .finish(labels.file(), run, args.split_seed, args.val_fraction)
-            .context("--format openpcdet")?;
-        tracing::info!(
-            frames = s.frames,
-            labeled_frames = s.labeled_frames,
-            boxes = s.boxes,
-            train = s.train,
-            val = s.val,
-            dir = %args.out.join("openpcdet").display(),
-            "OpenPCDet dataset written"
-        );
+        for e in export {
+            let name = e.exp.layout().name();
+            let s = e
+                .exp
+                .finish(
+                    labels.file(),
+                    run.clone(),
+                    args.split_seed,
+                    args.val_fraction,
+                )
+                .with_context(|| format!("--format {name}"))?;
+            tracing::info!(
+                frames = s.frames,
+                labeled_frames = s.labeled_frames,
+                boxes = s.boxes,
+                train = s.train,
+                val = s.val,
+                dir = %args.out.join(name).display(),
+                "{name} dataset written"
+            );
+        }
     }
     write_atomic(
         &args.out.join("ground_model.json"),
@@ -892,29 +903,33 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
 }
 
 /// The output formats `--format` accepts.
-const FORMATS: [&str; 3] = ["nuscenes", "nuscenes-tracking", "openpcdet"];
+const FORMATS: [&str; 4] = ["nuscenes", "nuscenes-tracking", "openpcdet", "kitti"];
 
 /// A dataset export fed frame by frame (points as they pass, labels at the end).
 struct FrameExport {
-    exp: OpenPcdetExport,
+    exp: frames::FrameExport,
     next: usize,
 }
 
-impl FrameExport {
-    /// Writes one synchronized frame's points (every sensor, site frame, with intensity).
-    fn push(&mut self, frame: &SyncFrame) -> anyhow::Result<()> {
-        let n: usize = frame.clouds.iter().map(|c| c.xyz_site.len()).sum();
-        let mut points = Vec::with_capacity(n);
-        for c in &frame.clouds {
-            for (k, p) in c.xyz_site.iter().enumerate() {
-                let i = c.intensity.get(k).copied().unwrap_or(0.0);
-                points.push([p[0], p[1], p[2], i]);
-            }
-        }
-        self.exp
-            .write_points(self.next, frame.stamp_ns, &points)
-            .context("--format openpcdet")?;
-        self.next += 1;
-        Ok(())
+/// Writes one synchronized frame's points (every sensor, site frame, with intensity) into every
+/// per-frame export.
+fn push_exports(exports: &mut [FrameExport], frame: &SyncFrame) -> anyhow::Result<()> {
+    if exports.is_empty() {
+        return Ok(());
     }
+    let n: usize = frame.clouds.iter().map(|c| c.xyz_site.len()).sum();
+    let mut points = Vec::with_capacity(n);
+    for c in &frame.clouds {
+        for (k, p) in c.xyz_site.iter().enumerate() {
+            let i = c.intensity.get(k).copied().unwrap_or(0.0);
+            points.push([p[0], p[1], p[2], i]);
+        }
+    }
+    for e in exports {
+        e.exp
+            .write_points(e.next, frame.stamp_ns, &points)
+            .with_context(|| format!("--format {}", e.exp.layout().name()))?;
+        e.next += 1;
+    }
+    Ok(())
 }

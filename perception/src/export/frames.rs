@@ -1,40 +1,120 @@
-//! OpenPCDet's custom dataset layout (`pcdet/datasets/custom/custom_dataset.py`, the version that
-//! reads `points/` and `labels/`), loadable by its `CustomDataset` without edits:
+//! Per-frame training datasets: OpenPCDet's custom dataset and the KITTI object layout, written by
+//! one streamed exporter ([`FrameExport`]) that differs only in the [`Layout`]'s files.
 //!
 //! ```text
-//! DIR/openpcdet/
-//!   points/<id>.npy      float32, shape (N, 4): x, y, z, intensity (site frame, metres)
-//!   labels/<id>.txt      one box per line: x y z dx dy dz heading_angle category_name
-//!   ImageSets/train.txt  ids, one per line; a seeded split by sequence, never by frame
-//!   ImageSets/val.txt
-//!   manifest.json        project version, method, parameters, and every sequence's bag and ids
+//! DIR/openpcdet/                         DIR/kitti/
+//!   points/<id>.npy                        velodyne/<id>.bin   float32 x y z intensity, no header
+//!   labels/<id>.txt                        label_2/<id>.txt    KITTI label lines (see super::kitti)
+//!                                          calib/<id>.txt      the camera-free calibration
+//!   ImageSets/train.txt, val.txt           ImageSets/train.txt, val.txt
+//!   manifest.json                          manifest.json
 //! ```
 //!
-//! Conventions, as OpenPCDet's loader reads them: the id is `<sequence>_<frame index, 6 digits>`
-//! and names both files; a label line is split on single spaces, seven floats then the class name;
-//! (x, y, z) is the box centre, dx the length along the heading, dy the width, dz the height; the
-//! heading is counter-clockwise about +z from +x (our yaw). Intensity is the sensor's value, 0 for
-//! a sensor whose clouds have no intensity field. A frame without boxes keeps its points but is
-//! left out of `ImageSets` (OpenPCDet's info generation fails on an empty label file).
+//! OpenPCDet's custom layout (`pcdet/datasets/custom/custom_dataset.py`, the version that reads
+//! `points/` and `labels/`), loadable by its `CustomDataset` without edits: `points/<id>.npy`
+//! float32 (N, 4) x, y, z, intensity (site frame, metres); `labels/<id>.txt` one box per line
+//! `x y z dx dy dz heading_angle category_name`, split on single spaces, seven floats then the
+//! class name; (x, y, z) is the box centre, dx the length along the heading, dy the width, dz the
+//! height; the heading is counter-clockwise about +z from +x (our yaw). Intensity is the sensor's
+//! value, 0 for a sensor whose clouds have no intensity field.
+//!
+//! Both layouts: the id is `<sequence>_<frame index, 6 digits>` and names every file of a frame.
+//! A frame without boxes keeps its points (and label file, empty) but is left out of `ImageSets`:
+//! OpenPCDet's info generation fails on an empty label file, for the custom and the KITTI
+//! dataset alike.
 //!
 //! A sequence is one bag, named after its file or folder (with a hash of its path appended when
-//! another bag of the same name is already in the folder). Every run into the same folder replaces its own sequence (same ids, files
-//! replaced atomically, ids it no longer has removed) and rewrites both splits from every sequence
-//! in the manifest: sequences are ordered by a hash of (seed, name) and the first
-//! `round(n * val_fraction)` (at least one and not all when there are two or more) go to
-//! `val.txt`; a lone sequence goes to `train.txt` whole.
+//! another bag of the same name is already in the folder). Every run into the same folder replaces
+//! its own sequence (same ids, files replaced atomically, ids it no longer has removed) and
+//! rewrites both splits from every sequence in the manifest: sequences are ordered by a hash of
+//! (seed, name) and the first `round(n * val_fraction)` (at least one and not all when there are
+//! two or more) go to `val.txt`; a lone sequence goes to `train.txt` whole.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::{fnv1a, npy_f32, write_atomic};
+use super::{fnv1a, kitti, npy_f32, write_atomic};
 use crate::labels::DetectionFile;
 
-/// The point features of `points/*.npy`, in column order (OpenPCDet's
+/// The point features of every points file, in column order (OpenPCDet's
 /// `POINT_FEATURE_ENCODING.src_feature_list`).
 pub const POINT_FEATURES: [&str; 4] = ["x", "y", "z", "intensity"];
+
+/// Which dataset layout a [`FrameExport`] writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Layout {
+    /// OpenPCDet's custom dataset.
+    OpenPcdet,
+    /// The KITTI object layout, camera-free (see [`super::kitti`]).
+    Kitti,
+}
+
+impl Layout {
+    /// The `--format` name, also the export's folder name under `DIR/`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::OpenPcdet => "openpcdet",
+            Layout::Kitti => "kitti",
+        }
+    }
+
+    /// The manifest's `format`.
+    fn format(self) -> &'static str {
+        match self {
+            Layout::OpenPcdet => "openpcdet_custom",
+            Layout::Kitti => "kitti_object",
+        }
+    }
+
+    /// Folders of the points and the labels, and the points file's extension.
+    fn files(self) -> (&'static str, &'static str, &'static str) {
+        match self {
+            Layout::OpenPcdet => ("points", "labels", "npy"),
+            Layout::Kitti => ("velodyne", "label_2", "bin"),
+        }
+    }
+
+    /// Every per-frame folder with the extension of its files.
+    fn frame_dirs(self) -> &'static [(&'static str, &'static str)] {
+        match self {
+            Layout::OpenPcdet => &[("points", "npy"), ("labels", "txt")],
+            Layout::Kitti => &[("velodyne", "bin"), ("label_2", "txt"), ("calib", "txt")],
+        }
+    }
+
+    /// The label file of one frame's boxes.
+    fn label_text(self, boxes: &[crate::labels::DetectionBox]) -> String {
+        let mut text = String::new();
+        for b in boxes {
+            match self {
+                Layout::OpenPcdet => {
+                    let [w, l, h] = b.size;
+                    let [x, y, z] = b.translation;
+                    text.push_str(&format!(
+                        "{x:.4} {y:.4} {z:.4} {l:.4} {w:.4} {h:.4} {:.6} {}\n",
+                        b.yaw(),
+                        class_name(&b.detection_name)
+                    ));
+                }
+                Layout::Kitti => {
+                    text.push_str(&kitti::label_line(b));
+                    text.push('\n');
+                }
+            }
+        }
+        text
+    }
+
+    /// The class name a box gets in this layout.
+    fn class_of(self, detection_name: &str) -> String {
+        match self {
+            Layout::OpenPcdet => class_name(detection_name),
+            Layout::Kitti => kitti::class_name(detection_name),
+        }
+    }
+}
 
 /// Why an export failed.
 #[derive(Debug, thiserror::Error)]
@@ -111,10 +191,11 @@ pub struct ExportSummary {
     pub val: usize,
 }
 
-/// An export of one sequence into `root` (`DIR/openpcdet`), streamed: points as frames pass,
-/// labels once they are final ([`Self::finish`]).
+/// An export of one sequence into `root` (`DIR/openpcdet` or `DIR/kitti`), streamed: points as
+/// frames pass, labels once they are final ([`Self::finish`]).
 #[derive(Debug)]
-pub struct OpenPcdetExport {
+pub struct FrameExport {
+    layout: Layout,
     root: PathBuf,
     sequence: String,
     bag: String,
@@ -144,15 +225,21 @@ pub fn sequence_name(bag: &Path) -> String {
     if name.is_empty() { "bag".into() } else { name }
 }
 
-impl OpenPcdetExport {
-    /// Starts (or resumes) an export of sequence `sequence` from `bag` into `root`.
-    pub fn create(root: &Path, sequence: &str, bag: &str) -> Result<Self, ExportError> {
-        for sub in ["points", "labels", "ImageSets"] {
+impl FrameExport {
+    /// Starts (or resumes) an export of sequence `sequence` from `bag` into `root` in `layout`.
+    pub fn create(
+        layout: Layout,
+        root: &Path,
+        sequence: &str,
+        bag: &str,
+    ) -> Result<Self, ExportError> {
+        let dirs = layout.frame_dirs().iter().map(|(d, _)| *d);
+        for sub in dirs.chain(["ImageSets"]) {
             let d = root.join(sub);
             std::fs::create_dir_all(&d).map_err(io_err(&d))?;
         }
         // Refuse a damaged or foreign manifest now, before hours of labeling.
-        let manifest = read_manifest(root)?;
+        let manifest = read_manifest(root, layout)?;
         // Another bag already exported under this name (every `rsu simulate` bag is `DIR/bag`):
         // this one gets the name with a hash of its path, so neither replaces the other.
         let taken = manifest
@@ -165,6 +252,7 @@ impl OpenPcdetExport {
             sequence.to_owned()
         };
         Ok(Self {
+            layout,
             root: root.to_owned(),
             sequence,
             bag: bag.to_owned(),
@@ -182,7 +270,13 @@ impl OpenPcdetExport {
         format!("{}_{index:06}", self.sequence)
     }
 
-    /// Writes frame `index`'s points (`[x, y, z, intensity]` rows, site frame).
+    /// The layout.
+    pub fn layout(&self) -> Layout {
+        self.layout
+    }
+
+    /// Writes frame `index`'s points (`[x, y, z, intensity]` rows, site frame), and for KITTI
+    /// its calibration file.
     pub fn write_points(
         &mut self,
         index: usize,
@@ -190,9 +284,18 @@ impl OpenPcdetExport {
         points: &[[f32; 4]],
     ) -> Result<(), ExportError> {
         let id = self.frame_id(index);
+        let (points_dir, _, ext) = self.layout.files();
+        let path = self.root.join(points_dir).join(format!("{id}.{ext}"));
         let flat: Vec<f32> = points.iter().flatten().copied().collect();
-        let path = self.root.join("points").join(format!("{id}.npy"));
-        write_atomic(&path, &npy_f32(points.len(), 4, &flat)).map_err(io_err(&path))?;
+        let bytes = match self.layout {
+            Layout::OpenPcdet => npy_f32(points.len(), 4, &flat),
+            Layout::Kitti => flat.iter().flat_map(|v| v.to_le_bytes()).collect(),
+        };
+        write_atomic(&path, &bytes).map_err(io_err(&path))?;
+        if self.layout == Layout::Kitti {
+            let path = self.root.join("calib").join(format!("{id}.txt"));
+            write_atomic(&path, kitti::CALIB.as_bytes()).map_err(io_err(&path))?;
+        }
         self.frames.insert(id, stamp_ns);
         Ok(())
     }
@@ -206,8 +309,8 @@ impl OpenPcdetExport {
         split_seed: u64,
         val_fraction: f64,
     ) -> Result<ExportSummary, ExportError> {
-        let mut manifest = read_manifest(&self.root)?.unwrap_or_else(|| Manifest {
-            format: FORMAT.into(),
+        let mut manifest = read_manifest(&self.root, self.layout)?.unwrap_or_else(|| Manifest {
+            format: self.layout.format().into(),
             version: env!("CARGO_PKG_VERSION").into(),
             point_features: POINT_FEATURES.iter().map(|s| (*s).to_owned()).collect(),
             class_names: Vec::new(),
@@ -229,18 +332,14 @@ impl OpenPcdetExport {
                 .get(&DetectionFile::token(stamp_ns))
                 .map(Vec::as_slice)
                 .unwrap_or_default();
-            let mut text = String::new();
-            for b in frame_boxes {
-                let [w, l, h] = b.size;
-                let [x, y, z] = b.translation;
-                let name = class_name(&b.detection_name);
-                text.push_str(&format!(
-                    "{x:.4} {y:.4} {z:.4} {l:.4} {w:.4} {h:.4} {:.6} {name}\n",
-                    b.yaw()
-                ));
-                classes.insert(name);
-            }
-            let path = self.root.join("labels").join(format!("{id}.txt"));
+            let text = self.layout.label_text(frame_boxes);
+            classes.extend(
+                frame_boxes
+                    .iter()
+                    .map(|b| self.layout.class_of(&b.detection_name)),
+            );
+            let (_, labels_dir, _) = self.layout.files();
+            let path = self.root.join(labels_dir).join(format!("{id}.txt"));
             write_atomic(&path, text.as_bytes()).map_err(io_err(&path))?;
             if !frame_boxes.is_empty() {
                 labeled.push(id.clone());
@@ -254,7 +353,7 @@ impl OpenPcdetExport {
                 .keys()
                 .filter(|id| !self.frames.contains_key(*id))
             {
-                for (sub, ext) in [("points", "npy"), ("labels", "txt")] {
+                for (sub, ext) in self.layout.frame_dirs() {
                     let p = self.root.join(sub).join(format!("{id}.{ext}"));
                     match std::fs::remove_file(&p) {
                         Ok(()) => {}
@@ -295,7 +394,6 @@ impl OpenPcdetExport {
     }
 }
 
-const FORMAT: &str = "openpcdet_custom";
 const MANIFEST: &str = "manifest.json";
 
 /// OpenPCDet's class name of one of our detection names: `car` (every wheeled vehicle) becomes
@@ -316,7 +414,7 @@ pub fn class_name(detection_name: &str) -> String {
     }
 }
 
-fn read_manifest(root: &Path) -> Result<Option<Manifest>, ExportError> {
+fn read_manifest(root: &Path, layout: Layout) -> Result<Option<Manifest>, ExportError> {
     let path = root.join(MANIFEST);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
@@ -328,7 +426,7 @@ fn read_manifest(root: &Path) -> Result<Option<Manifest>, ExportError> {
         message,
     };
     let m: Manifest = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
-    if m.format != FORMAT {
+    if m.format != layout.format() {
         return Err(bad(format!("format is {:?}", m.format)));
     }
     Ok(Some(m))
@@ -388,7 +486,8 @@ mod tests {
     }
 
     fn export(root: &Path, seq: &str, frames: &[(i64, usize)]) -> ExportSummary {
-        let mut e = OpenPcdetExport::create(root, seq, &format!("/bags/{seq}")).unwrap();
+        let mut e =
+            FrameExport::create(Layout::OpenPcdet, root, seq, &format!("/bags/{seq}")).unwrap();
         for (i, &(stamp, _)) in frames.iter().enumerate() {
             e.write_points(i, stamp, &[[1.0, 2.0, 3.0, 4.0]]).unwrap();
         }
@@ -450,7 +549,7 @@ mod tests {
     fn a_foreign_manifest_is_refused_with_its_path() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("manifest.json"), r#"{"format": "kitti"}"#).unwrap();
-        let e = OpenPcdetExport::create(dir.path(), "s", "bag").unwrap_err();
+        let e = FrameExport::create(Layout::OpenPcdet, dir.path(), "s", "bag").unwrap_err();
         assert!(e.to_string().contains("manifest.json"), "{e}");
     }
 
@@ -465,13 +564,13 @@ mod tests {
     #[test]
     fn two_bags_of_the_same_name_are_two_sequences() {
         let dir = tempfile::tempdir().unwrap();
-        let a = OpenPcdetExport::create(dir.path(), "bag", "/sim1/bag").unwrap();
+        let a = FrameExport::create(Layout::OpenPcdet, dir.path(), "bag", "/sim1/bag").unwrap();
         assert_eq!(a.sequence(), "bag");
         a.finish(&labels_for(&[]), serde_json::json!({}), 1, 0.5)
             .unwrap();
-        let b = OpenPcdetExport::create(dir.path(), "bag", "/sim2/bag").unwrap();
+        let b = FrameExport::create(Layout::OpenPcdet, dir.path(), "bag", "/sim2/bag").unwrap();
         assert!(b.sequence().starts_with("bag-"), "{}", b.sequence());
-        let again = OpenPcdetExport::create(dir.path(), "bag", "/sim1/bag").unwrap();
+        let again = FrameExport::create(Layout::OpenPcdet, dir.path(), "bag", "/sim1/bag").unwrap();
         assert_eq!(
             again.sequence(),
             "bag",
