@@ -1,8 +1,10 @@
 #!/bin/sh
 # Prepares what the test suite needs beyond the Rust toolchain, idempotently:
 #   - rustfmt and clippy (for .ci/run),
-#   - a Python venv at .venv with the pinned independent peers (rosbags, cyclonedds) from
-#     tests/python/requirements.txt, used by the interop tests.
+#   - a Python venv at .venv with the pinned independent peers (rosbags, cyclonedds, numpy,
+#     jsonschema) from tests/python/requirements.txt and, without their dependencies, the packages
+#     of tests/python/nodeps-requirements.txt (vcd, for the OpenLABEL schema), used by the interop
+#     tests.
 # Re-running is cheap: the venv is reused when its requirements stamp matches.
 set -eu
 repo="$(cd "$(dirname "$0")/.." && pwd)"
@@ -20,14 +22,16 @@ if command -v rustup >/dev/null 2>&1; then
     rustup component list --installed 2>/dev/null | grep -q '^clippy' || rustup component add clippy
 fi
 
+nodeps="$repo/tests/python/nodeps-requirements.txt"
 stamp="$venv/.requirements.stamp"
-if [ ! -x "$venv/bin/python" ] || ! cmp -s "$req" "$stamp" 2>/dev/null; then
-    echo "setup_env: creating Python venv $venv with $(grep -c '==' "$req") pinned peers" >&2
+if [ ! -x "$venv/bin/python" ] || ! cat "$req" "$nodeps" | cmp -s - "$stamp" 2>/dev/null; then
+    echo "setup_env: creating Python venv $venv with $(cat "$req" "$nodeps" | grep -c '==') pinned peers" >&2
     python3 -m venv "$venv"
     "$venv/bin/python" -m pip install -q --disable-pip-version-check -r "$req"
-    cp "$req" "$stamp"
+    "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -r "$nodeps"
+    cat "$req" "$nodeps" > "$stamp"
 fi
-"$venv/bin/python" -c 'import rosbags, cyclonedds' || {
-    echo "setup_env: the venv at $venv cannot import rosbags/cyclonedds" >&2
+"$venv/bin/python" -c 'import rosbags, cyclonedds, jsonschema, importlib.util; assert importlib.util.find_spec("vcd")' || {
+    echo "setup_env: the venv at $venv cannot import rosbags/cyclonedds/jsonschema or find vcd" >&2
     exit 1
 }

@@ -144,3 +144,36 @@ fn kitti_export_reads_back_through_its_calibration_as_the_labels() {
     let bin = std::fs::read(out.join("kitti/velodyne/bag_000005.bin")).unwrap();
     assert_eq!(&npy[npy.len() - bin.len()..], bin.as_slice());
 }
+
+#[test]
+fn openlabel_export_validates_against_the_openlabel_schema_with_one_object_per_track() {
+    let bins = suite_bins().unwrap_or_else(|e| panic!("{e}"));
+    let Some(python) = python_with("jsonschema") else {
+        eprintln!(
+            "skipping: RSU_PYTHON with jsonschema and vcd is needed (tests/setup_env.sh makes it)"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sim = dir.path().join("sim");
+    simulate(&bins, &sim, 3.0, 9);
+    let out = dir.path().join("out");
+    label(&bins, &sim.join("bag"), &out, "openlabel");
+    let res = Command::new(&python)
+        .arg(workspace_root().join("tests/python/check_openlabel.py"))
+        .arg(out.join("openlabel/bag.json"))
+        .arg(out.join("labels.json"))
+        .output()
+        .expect("runs python");
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
+    assert_eq!(v["frames"], 30, "{v}");
+    assert!(v["boxes"].as_u64().unwrap() > 30, "{v}");
+    // Refined labels are tracked: fewer objects than boxes, one uuid per track.
+    assert!(v["tracks"].as_u64().unwrap() > 0, "{v}");
+    assert_eq!(v["objects"], v["tracks"], "{v}");
+}

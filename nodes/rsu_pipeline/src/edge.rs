@@ -62,6 +62,8 @@ pub struct SensorInput {
 pub struct SensorPlacer {
     topics: Vec<String>,
     site_from_sensor: Vec<Option<Isometry3<f64>>>,
+    /// Each sensor's frame id, from its first decoded message.
+    frame_ids: Vec<Option<String>>,
     tf: TfTree,
     fixed_frame: String,
     decoders: Vec<Decoder>,
@@ -101,6 +103,7 @@ impl SensorPlacer {
         Self {
             topics,
             site_from_sensor,
+            frame_ids: vec![None; n],
             tf,
             fixed_frame,
             decoders: (0..n)
@@ -120,6 +123,16 @@ impl SensorPlacer {
     /// The fixed (site) frame.
     pub fn fixed_frame(&self) -> &str {
         &self.fixed_frame
+    }
+
+    /// Per sensor (by index): its frame id and pose in the site frame, once a message of it has
+    /// been placed.
+    pub fn placed(&self) -> Vec<Option<(String, Isometry3<f64>)>> {
+        self.frame_ids
+            .iter()
+            .zip(&self.site_from_sensor)
+            .map(|(f, t)| Some((f.clone()?, (*t)?)))
+            .collect()
     }
 
     /// Messages dropped as malformed, per sensor index.
@@ -188,6 +201,9 @@ impl SensorPlacer {
             }
         }
         let frame = &cloud_msg.header.frame_id;
+        if self.frame_ids[idx].is_none() {
+            self.frame_ids[idx] = Some(frame.clone());
+        }
         let site_from_sensor = match self.site_from_sensor[idx] {
             Some(t) => t,
             None => {

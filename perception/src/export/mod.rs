@@ -3,6 +3,7 @@
 //! - [`frames`]: per-frame datasets, OpenPCDet's custom layout (`points/*.npy`, `labels/*.txt`,
 //!   `ImageSets/`) and the KITTI object layout (`velodyne/`, `label_2/`, `calib/`, conventions in
 //!   [`kitti`]).
+//! - [`openlabel`]: ASAM OpenLABEL 1.0, one document per sequence, one object per track.
 //! - [`nuscenes_tracking`]: nuScenes tracking results (`tracking_id`, `tracking_name`,
 //!   `tracking_score`).
 //!
@@ -13,6 +14,7 @@
 pub mod frames;
 pub mod kitti;
 pub mod nuscenes_tracking;
+pub mod openlabel;
 
 use std::io::Write as _;
 use std::path::Path;

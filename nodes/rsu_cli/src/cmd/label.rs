@@ -88,7 +88,8 @@ pub struct Args {
     /// Output formats, comma separated: `nuscenes` (DIR/labels.json, always written),
     /// `nuscenes-tracking` (DIR/nuscenes-tracking/results.json: tracked boxes with tracking_id)
     /// `openpcdet` (DIR/openpcdet/: OpenPCDet's custom dataset, points and labels per frame) and
-    /// `kitti` (DIR/kitti/: KITTI object layout, velodyne/ label_2/ calib/, camera-free).
+    /// `kitti` (DIR/kitti/: KITTI object layout, velodyne/ label_2/ calib/, camera-free) and
+    /// `openlabel` (DIR/openlabel/<sequence>.json: ASAM OpenLABEL 1.0, one object per track).
     #[arg(long, value_delimiter = ',', default_value = "nuscenes")]
     pub format: Vec<String>,
     /// Seed of the dataset exports' train/val split (whole sequences, never single frames).
@@ -751,6 +752,36 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         }
         tracing::info!(frames = s.frames, boxes = s.boxes, path = %path.display(), "nuScenes tracking results written");
     }
+    if args.format.iter().any(|f| f == "openlabel") {
+        use rsu_perception::export::openlabel;
+        let sensors: Vec<openlabel::SensorInfo> = src
+            .placer
+            .placed()
+            .into_iter()
+            .zip(&topics)
+            .filter_map(|(p, topic)| {
+                let (frame_id, site_from_sensor) = p?;
+                Some(openlabel::SensorInfo {
+                    frame_id,
+                    topic: topic.clone(),
+                    site_from_sensor,
+                })
+            })
+            .collect();
+        let sequence = frames::sequence_name(&args.bag);
+        let bag = args.bag.display().to_string();
+        let info = openlabel::SequenceInfo {
+            sequence: &sequence,
+            bag: &bag,
+            site_frame: &fixed_frame,
+            method: args.method.name(),
+            sensors: &sensors,
+        };
+        let dir = args.out.join("openlabel");
+        let path = openlabel::write(&dir, &info, labels.file())
+            .with_context(|| format!("--format openlabel: writing into {}", dir.display()))?;
+        tracing::info!(path = %path.display(), "OpenLABEL written");
+    }
     if !export.is_empty() {
         let run = json!({
             "method": args.method.name(),
@@ -903,7 +934,13 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
 }
 
 /// The output formats `--format` accepts.
-const FORMATS: [&str; 4] = ["nuscenes", "nuscenes-tracking", "openpcdet", "kitti"];
+const FORMATS: [&str; 5] = [
+    "nuscenes",
+    "nuscenes-tracking",
+    "openpcdet",
+    "kitti",
+    "openlabel",
+];
 
 /// A dataset export fed frame by frame (points as they pass, labels at the end).
 struct FrameExport {
