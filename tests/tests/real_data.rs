@@ -6,7 +6,8 @@
 //! What it holds (data the project did not make, so these are real checks of the import): the
 //! bag's frames are the ground truth's frames, and each labeled vehicle's box, placed in the site
 //! frame through the calibration, contains the number of points its `num_points` attribute says.
-//! The label-quality targets of issue 16 are printed, not asserted (they are not met yet).
+//! The default method must label the frames (short tracklets are scored down, not dropped). The
+//! label-quality targets of issue 16 are printed, not asserted (they are not met yet).
 //!
 //! Skips with a message when `../shared/data` (or `RSU_SHARED_DATA`) is absent.
 
@@ -156,6 +157,19 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
             gt.results.keys().collect::<Vec<_>>(),
             "{method}"
         );
+        // The default method never returns nothing: a recording too short for tracking keeps
+        // its discovered objects, scored down (short tracklets).
+        let n: usize = labels.results.values().map(Vec::len).sum();
+        assert!(n > 0, "{method}: no label at all");
+        if method == "refined" {
+            let top = labels
+                .results
+                .values()
+                .flatten()
+                .map(|b| b.detection_score)
+                .fold(0.0, f64::max);
+            assert!(top < 0.1, "one-frame tracklets are scored down: {top}");
+        }
         let v = eval(&bins, &tum.join("gt.json"), &out.join("labels.json"));
         report.push(format!(
             "{method:<10} GT {} pred {}  recall BEV0.3 {:.2}  precision {:.2}  false boxes/frame {:.2}\n           by points: {}\n           by range:  {}",

@@ -81,8 +81,14 @@ pub enum AlignTarget {
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RefineParams {
-    /// Tracklets with fewer matched detections are dropped (offline), >= 1.
+    /// Tracklets with fewer matched detections are short (offline), >= 1: their labels get
+    /// `short_tracklet_score_factor` times the score (and without a factor they are dropped).
     pub min_tracklet_hits: u32,
+    /// Score factor of the labels of short tracklets (offline), 0..1; with a factor above 0 the
+    /// tracklets of tracks never confirmed are labeled too, so every discovered object keeps a
+    /// label (scored down), also in a recording too short for tracking. 0: short tracklets are
+    /// dropped.
+    pub short_tracklet_score_factor: f64,
     /// What instances are aligned to (offline).
     pub align: AlignTarget,
     /// ICP of instances to the reference (offline) or to the aggregate (online).
@@ -212,6 +218,7 @@ impl Default for RefineParams {
     fn default() -> Self {
         Self {
             min_tracklet_hits: 5,
+            short_tracklet_score_factor: 0.1,
             align: AlignTarget::GrowingAggregate,
             icp: IcpParams::default(),
             max_instance_length_ratio: 1.3,
@@ -272,6 +279,13 @@ impl RefineParams {
         self.online_pose
             .validate()
             .map_err(|e| e.under("online_pose"))?;
+        if !(0.0..=1.0).contains(&self.short_tracklet_score_factor) {
+            return bad(
+                "short_tracklet_score_factor",
+                &self.short_tracklet_score_factor,
+                "must be in 0..=1",
+            );
+        }
         if self.min_tracklet_hits == 0 {
             return bad(
                 "min_tracklet_hits",

@@ -72,7 +72,8 @@ fn frame_at(
         .ok_or(RefineError::UnknownFrame { track_id, stamp_ns })
 }
 
-/// Refines every tracklet with at least `min_tracklet_hits` matched detections; `frames` must be
+/// Refines every tracklet (those with fewer than `min_tracklet_hits` matched detections scored
+/// down by `short_tracklet_score_factor`, or left out when it is 0); `frames` must be
 /// sorted by stamp and hold every frame the tracklets refer to. Tracks come out in tracklet order,
 /// each with one box per frame (coasting frames interpolated when `fill_coasting`). With
 /// `traffic_context`, the tracklets that never move are then oriented by the traffic of the
@@ -102,10 +103,18 @@ pub(super) fn refine_tracklets(
     params.validate()?;
     let mut out = Vec::new();
     for t in tracklets {
-        if t.hits < params.min_tracklet_hits {
+        let short = t.hits < params.min_tracklet_hits;
+        if short && params.short_tracklet_score_factor <= 0.0 {
             continue;
         }
-        if let Some(r) = refine_tracklet(t, frames, params)? {
+        if let Some(mut r) = refine_tracklet(t, frames, params)? {
+            if short {
+                let f = params.short_tracklet_score_factor;
+                r.score *= f;
+                for b in &mut r.boxes {
+                    b.score *= f;
+                }
+            }
             out.push(r);
         }
     }

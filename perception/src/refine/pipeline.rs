@@ -67,8 +67,12 @@ impl Labeler {
         stages: LabelStages,
     ) -> Result<Self, RefineError> {
         refine.validate()?;
+        let mut tracker = Tracker::new(tracker)?;
+        // Offline, short tracklets are labeled (scored down): hand over the unconfirmed too.
+        tracker
+            .keep_unconfirmed_tracklets(stages.offline && refine.short_tracklet_score_factor > 0.0);
         Ok(Self {
-            tracker: Tracker::new(tracker)?,
+            tracker,
             online: if stages.online {
                 Some(OnlineRefiner::new(refine)?)
             } else {

@@ -175,14 +175,37 @@ fn aggregate_dimension_and_poses_recover_the_car_despite_biased_boxes() {
 }
 
 #[test]
-fn short_tracklets_are_dropped() {
+fn short_tracklets_are_scored_down_or_dropped_without_a_factor() {
     let frames = moving_car_frames(4, [0.0, 0.0], 0.0);
     let t = tracklet(&frames, [0.0, 0.0]);
-    let params = RefineParams {
-        min_tracklet_hits: 5,
+    let at = |hits: u32, factor: f64| {
+        let params = RefineParams {
+            min_tracklet_hits: hits,
+            short_tracklet_score_factor: factor,
+            ..RefineParams::default()
+        };
+        refine_offline(std::slice::from_ref(&t), &frames, &params).unwrap()
+    };
+    let long = at(4, 0.1);
+    let short = at(5, 0.1);
+    assert_eq!((long.len(), short.len()), (1, 1));
+    assert_eq!(short[0].boxes.len(), long[0].boxes.len());
+    assert!((short[0].score - 0.1 * long[0].score).abs() < 1e-12);
+    for (s, l) in short[0].boxes.iter().zip(&long[0].boxes) {
+        assert!((s.score - 0.1 * l.score).abs() < 1e-12);
+        assert_eq!(s.centre_m, l.centre_m);
+    }
+    assert!(at(5, 0.0).is_empty());
+    let bad = RefineParams {
+        short_tracklet_score_factor: 1.5,
         ..RefineParams::default()
     };
-    assert!(refine_offline(&[t], &frames, &params).unwrap().is_empty());
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("short_tracklet_score_factor")
+    );
 }
 
 #[test]

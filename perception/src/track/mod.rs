@@ -447,6 +447,8 @@ pub struct Tracker {
     finished: Vec<Tracklet>,
     next_id: u32,
     last_stamp_ns: Option<i64>,
+    /// Hand over the tracklets of tracks that were never confirmed too.
+    keep_unconfirmed: bool,
 }
 
 impl Tracker {
@@ -460,7 +462,16 @@ impl Tracker {
             finished: Vec::new(),
             next_id: 1,
             last_stamp_ns: None,
+            keep_unconfirmed: false,
         })
+    }
+
+    /// Also hand over (in [`Self::drain_finished`] and [`Self::finish`]) the tracklets of tracks
+    /// that ended before `min_hits` confirmed them, e.g. for offline labeling that scores short
+    /// tracklets down instead of losing their detections. Off by default; the tracker's outputs
+    /// ([`Self::update`]) stay confirmed tracks only either way.
+    pub fn keep_unconfirmed_tracklets(&mut self, keep: bool) {
+        self.keep_unconfirmed = keep;
     }
 
     /// The parameters.
@@ -610,15 +621,19 @@ impl Tracker {
             .min()
     }
 
-    /// Confirmed tracklets of the tracks deleted so far (by deletion frame, then id); they are
+    /// Confirmed tracklets (with [`Self::keep_unconfirmed_tracklets`]: all tracklets) of the tracks deleted so far (by deletion frame, then id); they are
     /// handed over once. Call it regularly in a live pipeline to bound memory.
     pub fn drain_finished(&mut self) -> Vec<Tracklet> {
         std::mem::take(&mut self.finished)
     }
 
-    /// Ends the sequence: every confirmed tracklet not yet drained, live or deleted, sorted by id.
+    /// Ends the sequence: every confirmed tracklet (see [`Self::keep_unconfirmed_tracklets`]) not yet drained, live or deleted, sorted by id.
     pub fn finish(mut self) -> Vec<Tracklet> {
-        let min_hits = self.params.min_hits;
+        let min_hits = if self.keep_unconfirmed {
+            0
+        } else {
+            self.params.min_hits
+        };
         let mut all = std::mem::take(&mut self.finished);
         all.extend(
             self.tracks
@@ -632,7 +647,11 @@ impl Tracker {
 
     /// Removes the tracks for which `dead` holds, keeping the confirmed ones' tracklets.
     fn retire(&mut self, dead: impl Fn(&Track) -> bool) {
-        let min_hits = self.params.min_hits;
+        let min_hits = if self.keep_unconfirmed {
+            0
+        } else {
+            self.params.min_hits
+        };
         let (gone, kept): (Vec<Track>, Vec<Track>) = std::mem::take(&mut self.tracks)
             .into_iter()
             .partition(|t| dead(t));
