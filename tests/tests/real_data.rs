@@ -5,7 +5,8 @@
 //!
 //! What it holds (data the project did not make, so these are real checks of the import): the
 //! bag's frames are the ground truth's frames, and each labeled vehicle's box, placed in the site
-//! frame through the calibration, contains the number of points its `num_points` attribute says.
+//! frame through the calibration, contains the number of points its `num_points` attribute says;
+//! the official `mcap` reader with `mcap-ros2-support` decodes the bag through its own schemas.
 //! The default method must label the frames (short tracklets are scored down, not dropped). The
 //! label-quality targets of issue 16 are printed, not asserted (they are not met yet).
 //!
@@ -14,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use rsu_e2e::suite::{bin_dir, rsu};
+use rsu_e2e::suite::{bin_dir, python_with, rsu};
 use rsu_e2e::workspace_root;
 use rsu_perception::labels::{DetectionFile, VEHICLE};
 use rsu_pipeline::{BagSource, BagSourceOptions, FrameAssembler, for_each_frame};
@@ -133,6 +134,37 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
         checked >= 5,
         "only {checked} vehicle boxes with >= 20 points"
     );
+
+    // The official MCAP reader with mcap-ros2-support decodes the imported bag through its
+    // embedded schemas.
+    if let Some(python) = python_with("mcap_ros2") {
+        let mcap = std::fs::read_dir(tum.join("bag"))
+            .expect("bag dir")
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .expect("an .mcap file");
+        let out = Command::new(&python)
+            .arg(workspace_root().join("tests/python/check_mcap_ros2.py"))
+            .arg(&mcap)
+            .output()
+            .expect("runs python");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+        let cloud = &v["/s110_lidar_ouster_south/points"];
+        assert_eq!(cloud["count"], frames as u64, "{v}");
+        assert_eq!(cloud["frame_ids"][0], "s110_lidar_ouster_south", "{v}");
+        assert_eq!(cloud["points"], 49_835 * frames as u64, "{v}");
+        assert_eq!(v["/tf_static"]["transforms"][0][0], "s110_base", "{v}");
+    } else {
+        eprintln!(
+            "mcap check skipped: RSU_PYTHON with mcap-ros2-support is needed (tests/setup_env.sh)"
+        );
+    }
 
     let mut report = Vec::new();
     for method in ["refined", "multiscale"] {
