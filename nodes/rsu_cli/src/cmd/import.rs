@@ -40,6 +40,10 @@ pub enum Dataset {
     /// TUMTraf / A9 Intersection: `<sec>_<nsec>_<sensor>.pcd` with OpenLABEL `.json` labels and the
     /// dev-kit's `<sensor>.json` calibration, flat or in the dataset's folders.
     Tumtraf,
+    /// V2X-Sim 2.0: nuScenes-style tables (v2.0/*.json) and the RSU's LIDAR_TOP_id_0 `.pcd.bin`
+    /// files; the site frame `rsu_site` is the RSU's own frame.
+    #[value(name = "v2x-sim")]
+    V2xSim,
 }
 
 /// Arguments of `rsu import`.
@@ -58,6 +62,13 @@ pub struct Args {
     /// `rsu label --max-sync-gap-ms`; the ground truth is keyed by the same groups).
     #[arg(long, default_value_t = 50.0)]
     pub max_sync_gap_ms: f64,
+    /// V2X-Sim: import only these scenes (by name; repeatable); default every scene.
+    #[arg(long)]
+    pub scene: Vec<String>,
+    /// V2X-Sim: every RSU sweep, not only the annotated key frames (frames without annotations
+    /// are then in the bag but not in gt.json, and `rsu eval` counts labels there as false).
+    #[arg(long)]
+    pub all_sweeps: bool,
     /// No progress bar (progress is still logged).
     #[arg(long)]
     pub quiet: bool,
@@ -94,7 +105,176 @@ pub fn topic_of(sensor: &str) -> String {
 pub fn run(args: Args) -> anyhow::Result<Summary> {
     match args.dataset {
         Dataset::Tumtraf => import_tumtraf(&args),
+        Dataset::V2xSim => import_v2x_sim(&args),
     }
+}
+
+/// A progress bar over `n` point clouds (hidden with --quiet).
+fn progress(quiet: bool, n: usize) -> indicatif::ProgressBar {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(n as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "rsu import [{bar:30}] {pos}/{len} point clouds, {per_sec}, ETA {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// A bag with /tf_static (`site -> sensor` per sensor, stamped `stamp_ns`) and one cloud topic per
+/// sensor.
+fn create_bag(
+    bag_dir: &std::path::Path,
+    site_frame: &str,
+    sensors: &[(String, nalgebra::Isometry3<f64>)],
+    stamp_ns: i64,
+) -> anyhow::Result<BagWriter> {
+    let mut bag = BagWriter::create(bag_dir, &WriterOptions::default())
+        .with_context(|| format!("creating the bag {}", bag_dir.display()))?;
+    bag.add_topic(
+        "/tf_static",
+        TFMessage::ROS_NAME,
+        &ros2msg_definition::<TFMessage>(),
+        &qos_profiles_yaml(true, true, 1),
+    )?;
+    for (s, _) in sensors {
+        bag.add_topic(
+            &topic_of(s),
+            PointCloud2::ROS_NAME,
+            &ros2msg_definition::<PointCloud2>(),
+            &qos_profiles_yaml(false, false, 10),
+        )?;
+    }
+    let tf = TFMessage {
+        transforms: sensors
+            .iter()
+            .map(|(s, iso)| {
+                let (t, q) = (iso.translation.vector, iso.rotation.quaternion());
+                TransformStamped {
+                    header: Header {
+                        stamp: Time::from_nanos(stamp_ns),
+                        frame_id: site_frame.to_string(),
+                    },
+                    child_frame_id: s.clone(),
+                    transform: Transform {
+                        translation: Vector3 {
+                            x: t.x,
+                            y: t.y,
+                            z: t.z,
+                        },
+                        rotation: Quaternion {
+                            x: q.i,
+                            y: q.j,
+                            z: q.k,
+                            w: q.w,
+                        },
+                    },
+                }
+            })
+            .collect(),
+    };
+    bag.write("/tf_static", stamp_ns, &to_cdr(&tf)?)?;
+    Ok(bag)
+}
+
+/// Writes one cloud (sensor frame) as `/<sensor>/points`.
+fn write_cloud(
+    bag: &mut BagWriter,
+    sensor: &str,
+    stamp_ns: i64,
+    cloud: rsu_perception::cloud::Cloud,
+) -> anyhow::Result<String> {
+    let header = Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: sensor.to_string(),
+    };
+    let n = cloud.len() as u32;
+    let msg = encode_ouster(&super::simulate::wire_cloud(cloud), header, 1, n)?;
+    let topic = topic_of(sensor);
+    bag.write(&topic, stamp_ns, &to_cdr(&msg)?)
+        .with_context(|| format!("writing {topic}"))?;
+    Ok(topic)
+}
+
+fn import_v2x_sim(args: &Args) -> anyhow::Result<Summary> {
+    use rsu_perception::dataset::v2x_sim::{self, V2xSim};
+    let started = Instant::now();
+    let data = V2xSim::load(&args.src)
+        .with_context(|| format!("reading the V2X-Sim folder {}", args.src.display()))?;
+    let (frames, ego_from_lidar) = data.rsu_frames(&args.scene, args.all_sweeps)?;
+    let sensor = v2x_sim::RSU_CHANNEL.to_string();
+    let site_frame = v2x_sim::SITE_FRAME.to_string();
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let bag_dir = args.out.join("bag");
+    let mut bag = create_bag(
+        &bag_dir,
+        &site_frame,
+        &[(sensor.clone(), ego_from_lidar)],
+        frames[0].stamp_ns,
+    )?;
+    let bar = progress(args.quiet, frames.len());
+    let mut topic_messages: BTreeMap<String, u64> = BTreeMap::new();
+    topic_messages.insert("/tf_static".into(), 1);
+    let (mut skipped, mut kept) = (Vec::new(), Vec::new());
+    for f in &frames {
+        bar.inc(1);
+        // nuScenes' LidarPointCloud layout: x, y, z, intensity, ring.
+        match rsu_perception::io::kitti::read_kitti_bin(&f.file, 5) {
+            Ok(cloud) => {
+                let topic = write_cloud(&mut bag, &sensor, f.stamp_ns, cloud)?;
+                *topic_messages.entry(topic).or_default() += 1;
+                kept.push(f.clone());
+            }
+            Err(e) => {
+                tracing::warn!(file = %f.file.display(), error = %e, "point cloud left out");
+                skipped.push((f.file.clone(), e.to_string()));
+            }
+        }
+    }
+    bar.finish_and_clear();
+    if kept.is_empty() {
+        bail!(
+            "no RSU point cloud under {} could be read",
+            args.src.display()
+        );
+    }
+    bag.finish()
+        .with_context(|| format!("finishing the bag {}", bag_dir.display()))?;
+    let (mut gt, left_out) = data.ground_truth(&kept)?;
+    gt.meta
+        .insert("site_frame".into(), site_frame.clone().into());
+    gt.meta
+        .insert("src".into(), args.src.display().to_string().into());
+    gt.write(&args.out.join("gt.json"))
+        .context("writing gt.json")?;
+    for (class, n) in &left_out {
+        tracing::info!(class = %class, objects = n, "category left out of the ground truth");
+    }
+    let mut gt_boxes: BTreeMap<String, usize> = BTreeMap::new();
+    for b in gt.results.values().flatten() {
+        *gt_boxes.entry(b.detection_name.clone()).or_default() += 1;
+    }
+    tracing::info!(
+        point_clouds = kept.len(),
+        gt_frames = gt.results.len(),
+        gt_boxes = ?gt_boxes,
+        wall_s = format!("{:.2}", started.elapsed().as_secs_f64()),
+        out = %args.out.display(),
+        "imported"
+    );
+    Ok(Summary {
+        topic_messages,
+        skipped,
+        gt_frames: gt.results.len(),
+        gt_boxes,
+        site_frame,
+    })
 }
 
 fn import_tumtraf(args: &Args) -> anyhow::Result<Summary> {
@@ -120,66 +300,12 @@ fn import_tumtraf(args: &Args) -> anyhow::Result<Summary> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let bag_dir = args.out.join("bag");
-    let mut bag = BagWriter::create(&bag_dir, &WriterOptions::default())
-        .with_context(|| format!("creating the bag {}", bag_dir.display()))?;
-    bag.add_topic(
-        "/tf_static",
-        TFMessage::ROS_NAME,
-        &ros2msg_definition::<TFMessage>(),
-        &qos_profiles_yaml(true, true, 1),
-    )?;
-    for s in &sensors {
-        bag.add_topic(
-            &topic_of(s),
-            PointCloud2::ROS_NAME,
-            &ros2msg_definition::<PointCloud2>(),
-            &qos_profiles_yaml(false, false, 10),
-        )?;
-    }
-    let first_stamp = scan.frames[0].stamp_ns;
-    let tf = TFMessage {
-        transforms: sensors
-            .iter()
-            .map(|s| {
-                let iso = poses[s].site_from_sensor;
-                let (t, q) = (iso.translation.vector, iso.rotation.quaternion());
-                TransformStamped {
-                    header: Header {
-                        stamp: Time::from_nanos(first_stamp),
-                        frame_id: site_frame.clone(),
-                    },
-                    child_frame_id: s.clone(),
-                    transform: Transform {
-                        translation: Vector3 {
-                            x: t.x,
-                            y: t.y,
-                            z: t.z,
-                        },
-                        rotation: Quaternion {
-                            x: q.i,
-                            y: q.j,
-                            z: q.k,
-                            w: q.w,
-                        },
-                    },
-                }
-            })
-            .collect(),
-    };
-    bag.write("/tf_static", first_stamp, &to_cdr(&tf)?)?;
-
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(scan.frames.len() as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "rsu import [{bar:30}] {pos}/{len} point clouds, {per_sec}, ETA {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let placed: Vec<(String, nalgebra::Isometry3<f64>)> = sensors
+        .iter()
+        .map(|s| (s.clone(), poses[s].site_from_sensor))
+        .collect();
+    let mut bag = create_bag(&bag_dir, &site_frame, &placed, scan.frames[0].stamp_ns)?;
+    let bar = progress(args.quiet, scan.frames.len());
     let mut topic_messages: BTreeMap<String, u64> = BTreeMap::new();
     topic_messages.insert("/tf_static".into(), 1);
     let mut skipped = Vec::new();
@@ -194,16 +320,8 @@ fn import_tumtraf(args: &Args) -> anyhow::Result<Summary> {
                 continue;
             }
         };
-        let header = Header {
-            stamp: Time::from_nanos(f.stamp_ns),
-            frame_id: f.sensor.clone(),
-        };
-        let n = pcd.cloud.len() as u32;
-        let msg = encode_ouster(&super::simulate::wire_cloud(pcd.cloud), header, 1, n)
-            .with_context(|| format!("encoding {}", f.pcd.display()))?;
-        let topic = topic_of(&f.sensor);
-        bag.write(&topic, f.stamp_ns, &to_cdr(&msg)?)
-            .with_context(|| format!("writing {topic}"))?;
+        let topic = write_cloud(&mut bag, &f.sensor, f.stamp_ns, pcd.cloud)
+            .with_context(|| format!("importing {}", f.pcd.display()))?;
         *topic_messages.entry(topic).or_default() += 1;
         imported.push(i);
         if args.quiet && (i + 1) % 100 == 0 {
@@ -405,6 +523,8 @@ mod tests {
             src: src.clone(),
             out: out.clone(),
             max_sync_gap_ms: 50.0,
+            scene: Vec::new(),
+            all_sweeps: false,
             quiet: true,
         })
         .unwrap();
@@ -464,6 +584,218 @@ mod tests {
         assert_eq!(gt.meta["generator"], "rsu import tumtraf");
     }
 
+    /// A V2X-Sim-shaped dataset: one scene of 3 key frames (5 Hz) and a sweep between each pair,
+    /// the RSU (agent 0) at global (100, 50, 0) turned by +90 degrees with its LiDAR 5 m up, a
+    /// vehicle agent's LiDAR (to be ignored), one car driving along global -x at 10 m/s and one
+    /// barrier (left out). The car's points are a block at its position in the RSU LiDAR frame.
+    fn write_v2x_sim(root: &Path) {
+        use serde_json::json;
+        let tables = root.join("v2.0");
+        std::fs::create_dir_all(&tables).unwrap();
+        for ch in ["LIDAR_TOP_id_0", "LIDAR_TOP_id_1"] {
+            std::fs::create_dir_all(root.join("sweeps").join(ch)).unwrap();
+        }
+        let put = |name: &str, v: serde_json::Value| {
+            std::fs::write(
+                tables.join(format!("{name}.json")),
+                serde_json::to_vec(&v).unwrap(),
+            )
+            .unwrap();
+        };
+        let (c, sn) = (
+            std::f64::consts::FRAC_1_SQRT_2,
+            std::f64::consts::FRAC_1_SQRT_2,
+        );
+        put(
+            "scene",
+            json!([{"token": "sc", "name": "scene_5", "first_sample_token": "s0", "last_sample_token": "s2"}]),
+        );
+        put("sample", json!([0, 1, 2].map(|k| json!({"token": format!("s{k}"), "scene_token": "sc", "timestamp": 1_000_000 + k * 200_000}))));
+        put(
+            "sensor",
+            json!([{"token": "rsu", "channel": "LIDAR_TOP_id_0", "modality": "lidar"},
+                              {"token": "veh", "channel": "LIDAR_TOP_id_1", "modality": "lidar"}]),
+        );
+        put(
+            "calibrated_sensor",
+            json!([
+            {"token": "cal0", "sensor_token": "rsu", "translation": [0.0, 0.0, 5.0], "rotation": [1.0, 0.0, 0.0, 0.0]},
+            {"token": "cal1", "sensor_token": "veh", "translation": [0.0, 0.0, 1.8], "rotation": [1.0, 0.0, 0.0, 0.0]}]),
+        );
+        put(
+            "ego_pose",
+            json!([
+            {"token": "e_rsu", "translation": [100.0, 50.0, 0.0], "rotation": [c, 0.0, 0.0, sn], "timestamp": 0},
+            {"token": "e_veh", "translation": [0.0, 0.0, 0.0], "rotation": [1.0, 0.0, 0.0, 0.0], "timestamp": 0}]),
+        );
+        put(
+            "category",
+            json!([{"token": "cat_car", "name": "vehicle.car"}, {"token": "cat_bar", "name": "movable_object.barrier"}]),
+        );
+        put(
+            "instance",
+            json!([{"token": "i_car", "category_token": "cat_car"}, {"token": "i_bar", "category_token": "cat_bar"}]),
+        );
+        let mut sample_data = Vec::new();
+        let mut annotations = Vec::new();
+        for k in 0..5_i64 {
+            // Key frames at k = 0, 2, 4 (samples s0..s2), sweeps between them, every 100 ms.
+            let t_us = 1_000_000 + k * 100_000;
+            let key = k % 2 == 0;
+            let sample = format!("s{}", k.div_euclid(2) + i64::from(!key));
+            // The car in the site frame (the RSU's ego frame): x = 10 + 1 m per 100 ms... the
+            // RSU is turned +90 degrees, so global -x is site +y: global (100 - d, 50 - 10) is
+            // site (-10, d) for a car at global (100 - d, 40).
+            let d = 20.0 + 1.0 * k as f64;
+            let (gx, gy) = (100.0 - d, 40.0);
+            // Site (x, y) = R(-90) (g - t): x = gy - 50 = -10, y = -(gx - 100) = d.
+            let (sx, sy) = (gy - 50.0, -(gx - 100.0));
+            let file = format!("sweeps/LIDAR_TOP_id_0/rsu_{k}.pcd.bin");
+            let mut bytes = Vec::new();
+            for i in 0..20 {
+                for j in 0..8 {
+                    // LiDAR frame = site frame lifted 5 m; the car's length runs along site y.
+                    let p = [
+                        sx as f32 - 0.7 + 0.2 * j as f32,
+                        sy as f32 - 1.9 + 0.2 * i as f32,
+                        0.8 - 5.0,
+                        10.0,
+                        3.0,
+                    ];
+                    for v in p {
+                        bytes.extend_from_slice(&v.to_le_bytes());
+                    }
+                }
+            }
+            std::fs::write(root.join(&file), bytes).unwrap();
+            sample_data.push(json!({"token": format!("sd{k}"), "sample_token": sample, "ego_pose_token": "e_rsu",
+                "calibrated_sensor_token": "cal0", "timestamp": t_us, "is_key_frame": key, "filename": file,
+                "fileformat": "pcd", "prev": "", "next": ""}));
+            let vfile = format!("sweeps/LIDAR_TOP_id_1/veh_{k}.pcd.bin");
+            std::fs::write(root.join(&vfile), [0_u8; 20]).unwrap();
+            sample_data.push(json!({"token": format!("sv{k}"), "sample_token": sample, "ego_pose_token": "e_veh",
+                "calibrated_sensor_token": "cal1", "timestamp": t_us, "is_key_frame": key, "filename": vfile}));
+            if key {
+                // Heading along global -x: rotation of pi about z.
+                annotations.push(json!({"token": format!("a{k}"), "sample_token": sample, "instance_token": "i_car",
+                    "translation": [gx, gy, 0.8], "size": [1.8, 4.0, 1.6], "rotation": [0.0, 0.0, 0.0, 1.0],
+                    "num_lidar_pts": 160}));
+                annotations.push(json!({"token": format!("b{k}"), "sample_token": sample, "instance_token": "i_bar",
+                    "translation": [90.0, 60.0, 0.5], "size": [0.5, 2.0, 1.0], "rotation": [1.0, 0.0, 0.0, 0.0],
+                    "num_lidar_pts": 12}));
+            }
+        }
+        put("sample_data", serde_json::Value::Array(sample_data));
+        put("sample_annotation", serde_json::Value::Array(annotations));
+    }
+
+    #[test]
+    fn a_v2x_sim_fixture_imports_its_rsu_frames_and_labels_end_to_end() {
+        let dir = tempfile::tempdir().unwrap();
+        let src = dir.path().join("V2X-Sim-2.0");
+        write_v2x_sim(&src);
+        let out = dir.path().join("out");
+        let args = |all_sweeps: bool, out: &Path| Args {
+            dataset: Dataset::V2xSim,
+            src: src.clone(),
+            out: out.to_path_buf(),
+            max_sync_gap_ms: 50.0,
+            scene: Vec::new(),
+            all_sweeps,
+            quiet: true,
+        };
+        let summary = run(args(false, &out)).unwrap();
+        assert!(summary.complete());
+        assert_eq!(summary.site_frame, "rsu_site");
+        assert_eq!(
+            summary.topic_messages["/LIDAR_TOP_id_0/points"], 3,
+            "key frames only"
+        );
+        assert_eq!(
+            summary.topic_messages.len(),
+            2,
+            "the vehicle's LiDAR is not a sensor: {:?}",
+            summary.topic_messages
+        );
+        let gt = DetectionFile::read(&out.join("gt.json")).unwrap();
+        assert_eq!(gt.results.len(), 3);
+        let mut bag = BagSource::open(&out.join("bag"), &BagSourceOptions::default()).unwrap();
+        let mut asm = FrameAssembler::new(bag.placer.topics().to_vec(), 50_000_000);
+        let mut frames = Vec::new();
+        for_each_frame(&mut bag, &mut asm, None, |f| {
+            frames.push(f);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(frames.len(), 3);
+        for (k, f) in frames.iter().enumerate() {
+            let boxes = &gt.results[&DetectionFile::token(f.stamp_ns)];
+            assert_eq!(f.stamp_ns, 1_000_000_000 + k as i64 * 200_000_000);
+            assert_eq!(boxes.len(), 1, "the barrier is left out");
+            let car = &boxes[0];
+            let d = 20.0 + 2.0 * k as f64;
+            for (got, want) in car.translation.iter().zip([-10.0, d, 0.8]) {
+                assert!((got - want).abs() < 1e-6, "{:?}", car.translation);
+            }
+            // Global heading pi, RSU turned +pi/2: site heading +pi/2 (along site +y).
+            assert!(
+                (car.yaw() - std::f64::consts::FRAC_PI_2).abs() < 1e-6,
+                "{}",
+                car.yaw()
+            );
+            assert!(
+                car.velocity[0].abs() < 1e-6 && (car.velocity[1] - 10.0).abs() < 1e-6,
+                "{:?}",
+                car.velocity
+            );
+            assert_eq!((car.size, car.num_pts), ([1.8, 4.0, 1.6], Some(160)));
+            let inside = f.clouds[0]
+                .xyz_site
+                .iter()
+                .filter(|p| {
+                    (f64::from(p[0]) + 10.0).abs() <= 0.9 && (f64::from(p[1]) - d).abs() <= 2.0
+                })
+                .count();
+            assert_eq!(
+                inside, 160,
+                "frame {k}: the points are in the site frame where the box is"
+            );
+        }
+        // Every sweep on request.
+        let all = run(args(true, &dir.path().join("all"))).unwrap();
+        assert_eq!(all.topic_messages["/LIDAR_TOP_id_0/points"], 5);
+        // A scene that is not there names the scenes that are.
+        let e = run(Args {
+            scene: vec!["scene_9".into()],
+            ..args(false, &dir.path().join("none"))
+        })
+        .unwrap_err();
+        assert!(format!("{e:#}").contains("scene_5"), "{e:#}");
+
+        // rsu label runs on the imported bag and labels every frame.
+        #[derive(clap::Parser)]
+        struct Label {
+            #[command(flatten)]
+            args: super::super::label::Args,
+        }
+        let labels_dir = dir.path().join("labels");
+        let label = <Label as clap::Parser>::try_parse_from([
+            "label",
+            "--bag",
+            &out.join("bag").display().to_string(),
+            "--out",
+            &labels_dir.display().to_string(),
+            "--quiet",
+        ])
+        .unwrap();
+        super::super::label::run(label.args).unwrap();
+        let labels = DetectionFile::read(&labels_dir.join("labels.json")).unwrap();
+        assert_eq!(
+            labels.results.keys().collect::<Vec<_>>(),
+            gt.results.keys().collect::<Vec<_>>()
+        );
+    }
+
     #[test]
     fn a_folder_without_frames_or_poses_is_an_error_naming_it() {
         let dir = tempfile::tempdir().unwrap();
@@ -472,6 +804,8 @@ mod tests {
             src: src.to_path_buf(),
             out: dir.path().join("out"),
             max_sync_gap_ms: 50.0,
+            scene: Vec::new(),
+            all_sweeps: false,
             quiet: true,
         };
         let e = run(args(dir.path())).unwrap_err();
