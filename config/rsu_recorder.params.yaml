@@ -9,6 +9,7 @@
     end_wait_ms: 3000.0  # After the input's end, how long to wait for counted frames still missing, ms
     exit_on_end: false  # Stop once the input has ended and the labels are written (a replay)
     flush_every_frames: 50  # Rewrite labels.json (settled frames, atomically) every this many input frames
+    formats: [nuscenes]  # Written beside labels.json at the input's end: nuscenes, nuscenes-tracking, openlabel (openpcdet/kitti need the clouds: rsu label)
     input_end_topic: /rsu/discovered/end  # Topic of the input's end (rsu_msgs/StreamEnd, latched), absolute
     input_topic: /rsu/discovered  # Input topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute
     output_dir: rsu_labels  # Directory of labels.json (created; an existing labels.json is resumed)

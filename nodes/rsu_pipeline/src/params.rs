@@ -176,7 +176,17 @@ pub struct RecorderNodeParams {
     /// After the input's end, how long to wait for frames it counted that have not arrived yet,
     /// milliseconds, in [0, 60000].
     pub end_wait_ms: f64,
+    /// Output formats written beside `labels.json` at the input's end (and at a stop), through the
+    /// writers `rsu label --format` uses: `nuscenes` (labels.json only), `nuscenes-tracking`
+    /// (`output_dir/nuscenes-tracking/results.json`), `openlabel`
+    /// (`output_dir/openlabel/<output_dir name>.json`). The point-cloud layouts (`openpcdet`,
+    /// `kitti`) need the clouds, which `/rsu/discovered` does not carry: record the LiDAR topics
+    /// and run `rsu label --format` on that bag.
+    pub formats: Vec<String>,
 }
+
+/// The formats the recorder writes (see [`RecorderNodeParams::formats`]).
+pub const RECORDER_FORMATS: [&str; 3] = ["nuscenes", "nuscenes-tracking", "openlabel"];
 
 impl Default for RecorderNodeParams {
     fn default() -> Self {
@@ -189,6 +199,7 @@ impl Default for RecorderNodeParams {
             exit_on_end: false,
             flush_every_frames: 50,
             end_wait_ms: 3000.0,
+            formats: vec!["nuscenes".into()],
         }
     }
 }
@@ -316,6 +327,22 @@ impl Validate for RecorderNodeParams {
         }
         check_range("flush_every_frames", self.flush_every_frames, 1, 100_000)?;
         check_ms("end_wait_ms", self.end_wait_ms)?;
+        for f in &self.formats {
+            if !RECORDER_FORMATS.contains(&f.as_str()) {
+                let why = if matches!(f.as_str(), "openpcdet" | "kitti") {
+                    format!(
+                        "{f} needs the point clouds, which /rsu/discovered does not carry: record the \
+                         LiDAR topics and run `rsu label --format {f}` on that bag"
+                    )
+                } else {
+                    format!(
+                        "unknown format {f:?} (the recorder writes {})",
+                        RECORDER_FORMATS.join(", ")
+                    )
+                };
+                return Err(ParamError::invalid("formats", why));
+            }
+        }
         stage(self.tracker.validate(), "tracker")?;
         stage(self.refine.validate(), "refine")?;
         Ok(Valid(self))

@@ -8,7 +8,8 @@
 //!   ─► output_dir/labels.json (nuScenes detection results, as `rsu label` writes it):
 //!      rewritten atomically every `flush_every_frames` with the frames no open tracklet can
 //!      still change; at the input's end (StreamEnd on `input_end_topic`) or SIGINT/SIGTERM the
-//!      open tracklets are refined and every frame is written
+//!      open tracklets are refined and every frame is written, then the other `formats`
+//!      (nuscenes-tracking, openlabel) through the writers `rsu label --format` uses
 //! ```
 //!
 //! Crash safety: every write goes to a temporary file that is then renamed, so `labels.json` is
@@ -181,6 +182,42 @@ impl Recording {
             path = %self.path.display(),
             "labels written"
         );
+        self.write_formats()
+    }
+
+    /// Writes `params.formats` beside labels.json, with the writers `rsu label --format` uses.
+    fn write_formats(&self) -> anyhow::Result<()> {
+        use rsu_perception::export::{frames, nuscenes_tracking, openlabel};
+        let dir = Path::new(&self.params.output_dir);
+        for format in &self.params.formats {
+            match format.as_str() {
+                "nuscenes-tracking" => {
+                    let sub = dir.join("nuscenes-tracking");
+                    std::fs::create_dir_all(&sub)
+                        .with_context(|| format!("creating {}", sub.display()))?;
+                    let path = sub.join("results.json");
+                    let s = nuscenes_tracking::write(self.labels.file(), &path)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    tracing::info!(frames = s.frames, boxes = s.boxes, path = %path.display(), "nuScenes tracking results written");
+                }
+                "openlabel" => {
+                    let sequence = frames::sequence_name(dir);
+                    let info = openlabel::SequenceInfo {
+                        sequence: &sequence,
+                        bag: &self.params.input_topic,
+                        site_frame: &self.site_frame,
+                        method: "refined",
+                        // The discovered objects carry no sensor poses: the site frame only.
+                        sensors: &[],
+                    };
+                    let sub = dir.join("openlabel");
+                    let path = openlabel::write(&sub, &info, self.labels.file())
+                        .with_context(|| format!("writing OpenLABEL into {}", sub.display()))?;
+                    tracing::info!(path = %path.display(), "OpenLABEL written");
+                }
+                _ => {} // nuscenes: labels.json itself
+            }
+        }
         Ok(())
     }
 }
@@ -265,4 +302,117 @@ pub async fn run(mut s: Started<RecorderNodeParams>) -> anyhow::Result<ExitCode>
     drop(input);
     s.node.shutdown().await;
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rsu_perception::refine::{PipelineParams, RefineParams, run_sequence};
+    use rsu_perception::sim::{
+        DEFAULT_SCENARIO, DEFAULT_SEED, Scenario, Simulator, site_sync_frame,
+    };
+    use rsu_perception::track::TrackerParams;
+    use rsu_pipeline::Method;
+    use rsu_pipeline::convert::{ObjectFrame, to_discovered_msg};
+
+    /// 3 s of the default crossing as the discovery node publishes it.
+    fn discovered() -> Vec<DiscoveredObjectArray> {
+        let scenario = Scenario::load(DEFAULT_SCENARIO).expect("shipped scenario");
+        let mut sim = Simulator::new(scenario, DEFAULT_SEED).expect("simulator");
+        let site = sim.site();
+        let params = PipelineParams {
+            discovery: Method::Refined.params(60.0, false),
+            num_sensors: site.sensors.len() as u32,
+            tracker: TrackerParams::default(),
+            refine: RefineParams::default(),
+        };
+        let frames: Vec<_> = (0..30)
+            .map(|_| site_sync_frame(&sim.next_frame(), &site))
+            .collect();
+        let result = run_sequence(frames, &params, &mut || 0.0).expect("pipeline runs");
+        let names = vec!["lidar_0".to_owned(), "lidar_1".to_owned()];
+        result
+            .frames
+            .iter()
+            .map(|f| {
+                let frame = ObjectFrame {
+                    stamp_ns: f.stamp_ns,
+                    objects: f.objects.clone(),
+                };
+                to_discovered_msg(&frame, "site", &names)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_recorder_writes_its_formats_through_the_label_writers() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("rec");
+        let params = RecorderNodeParams {
+            output_dir: out.display().to_string(),
+            formats: vec![
+                "nuscenes".into(),
+                "nuscenes-tracking".into(),
+                "openlabel".into(),
+            ],
+            ..RecorderNodeParams::default()
+        };
+        let mut rec = Recording::open(&params).unwrap();
+        let mut stats = NodeStats::new(NODE_NAME);
+        for m in discovered() {
+            rec.push(&m, &mut stats);
+        }
+        rec.finish(&mut stats).unwrap();
+        let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
+        assert_eq!(labels.results.len(), 30);
+        // The tracking results are what the shared writer makes of labels.json (labels.json read
+        // back differs in the last digit of some floats, so ids and counts are compared).
+        let again = dir.path().join("again.json");
+        rsu_perception::export::nuscenes_tracking::write(&labels, &again).unwrap();
+        let ids = |p: &Path| -> Vec<(String, Vec<String>)> {
+            let v: serde_json::Value = serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap();
+            let results = v["results"].as_object().unwrap();
+            results
+                .iter()
+                .map(|(k, boxes)| {
+                    let ids = boxes.as_array().unwrap().iter();
+                    (
+                        k.clone(),
+                        ids.map(|b| b["tracking_id"].to_string()).collect(),
+                    )
+                })
+                .collect()
+        };
+        let written = ids(&out.join("nuscenes-tracking/results.json"));
+        assert_eq!(written, ids(&again));
+        assert!(written.iter().map(|(_, v)| v.len()).sum::<usize>() > 30);
+        let doc = rsu_perception::openlabel::Document::from_slice(
+            &std::fs::read(out.join("openlabel/rec.json")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(doc.openlabel.frames.len(), 30);
+        let tracks: BTreeSet<&str> = labels
+            .results
+            .values()
+            .flatten()
+            .filter_map(|b| b.track_id.as_deref())
+            .collect();
+        assert!(!tracks.is_empty());
+        assert_eq!(doc.openlabel.objects.len(), tracks.len());
+        assert!(doc.openlabel.coordinate_systems.contains_key("site"));
+    }
+
+    #[test]
+    fn point_cloud_formats_are_refused_with_the_way_to_get_them() {
+        use rsu_pipeline::params::Validate as _;
+        let params = RecorderNodeParams {
+            formats: vec!["kitti".into()],
+            ..RecorderNodeParams::default()
+        };
+        let e = params.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("formats") && e.contains("rsu label --format kitti"),
+            "{e}"
+        );
+    }
 }
