@@ -3,7 +3,8 @@
 #   - rustfmt and clippy (for .ci/run),
 #   - a Python venv at .venv with the pinned independent peers (rosbags, cyclonedds, numpy,
 #     jsonschema) from tests/python/requirements.txt and, without their dependencies, the packages
-#     of tests/python/nodeps-requirements.txt (vcd, for the OpenLABEL schema), used by the interop
+#     of tests/python/nodeps-requirements.txt (vcd for the OpenLABEL schema, nuscenes-devkit's
+#     result loaders), used by the interop
 #     tests.
 # Re-running is cheap: the venv is reused when its requirements stamp matches.
 set -eu
@@ -31,7 +32,7 @@ if [ ! -x "$venv/bin/python" ] || ! cat "$req" "$nodeps" | cmp -s - "$stamp" 2>/
     "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -r "$nodeps"
     cat "$req" "$nodeps" > "$stamp"
 fi
-"$venv/bin/python" -c 'import rosbags, cyclonedds, jsonschema, importlib.util; assert importlib.util.find_spec("vcd")' || {
-    echo "setup_env: the venv at $venv cannot import rosbags/cyclonedds/jsonschema or find vcd" >&2
+"$venv/bin/python" -c 'import rosbags, cyclonedds, jsonschema, importlib.util; assert importlib.util.find_spec("vcd") and importlib.util.find_spec("nuscenes")' || {
+    echo "setup_env: the venv at $venv cannot import rosbags/cyclonedds/jsonschema or find vcd/nuscenes" >&2
     exit 1
 }

@@ -177,3 +177,49 @@ fn openlabel_export_validates_against_the_openlabel_schema_with_one_object_per_t
     assert!(v["tracks"].as_u64().unwrap() > 0, "{v}");
     assert_eq!(v["objects"], v["tracks"], "{v}");
 }
+
+#[test]
+fn nuscenes_devkit_loads_the_detection_and_tracking_results() {
+    let bins = suite_bins().unwrap_or_else(|e| panic!("{e}"));
+    // `import nuscenes` itself pulls the rendering stack the venv leaves out: probe the package.
+    let Some(python) = python_with("importlib.util; assert importlib.util.find_spec('nuscenes')")
+    else {
+        eprintln!(
+            "skipping: RSU_PYTHON with nuscenes-devkit is needed (tests/setup_env.sh makes it)"
+        );
+        return;
+    };
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sim = dir.path().join("sim");
+    simulate(&bins, &sim, 3.0, 10);
+    let out = dir.path().join("out");
+    label(&bins, &sim.join("bag"), &out, "nuscenes,nuscenes-tracking");
+    let res = Command::new(&python)
+        .arg(workspace_root().join("tests/python/check_nuscenes_devkit.py"))
+        .arg(out.join("labels.json"))
+        .arg(out.join("nuscenes-tracking/results.json"))
+        .output()
+        .expect("runs python");
+    assert!(
+        res.status.success(),
+        "{}",
+        String::from_utf8_lossy(&res.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
+    let labels: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("labels.json")).unwrap()).unwrap();
+    let n: usize = labels["results"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|b| b.as_array().unwrap().len())
+        .sum();
+    assert_eq!(v["detection_samples"], 30, "{v}");
+    assert_eq!(v["detection_boxes"], n as u64, "{v}");
+    assert_eq!(v["tracking_samples"], 30, "{v}");
+    assert_eq!(
+        v["tracking_boxes"], n as u64,
+        "refined labels all carry a track id: {v}"
+    );
+    assert!(v["tracks"].as_u64().unwrap() > 3, "{v}");
+}
