@@ -36,6 +36,8 @@ pub(crate) struct MetricData {
     /// Plain sums over the true positives whose GT is `vehicle.moving`: count, translation,
     /// scale and orientation errors (not the devkit's; for motion-specific comparisons).
     pub moving_sums: [f64; 4],
+    /// The same sums over the true positives whose GT is `vehicle.parked`.
+    pub parked_sums: [f64; 4],
 }
 
 impl MetricData {
@@ -50,6 +52,7 @@ impl MetricData {
             orient_err: vec![1.0; NELEM],
             attr_err: vec![1.0; NELEM],
             moving_sums: [0.0; 4],
+            parked_sums: [0.0; 4],
         }
     }
 
@@ -213,6 +216,7 @@ pub(crate) fn accumulate(
     let mut attr = Vec::new();
     let mut match_conf = Vec::new();
     let mut moving_sums = [0.0; 4];
+    let mut parked_sums = [0.0; 4];
 
     for ind in match_order(preds) {
         let pred = preds[ind];
@@ -245,11 +249,16 @@ pub(crate) fn accumulate(
                 orient.push(yaw_diff(g, pred));
                 attr.push(1.0 - attr_acc(g, pred));
                 match_conf.push(pred.detection_score);
-                if g.attribute_name == MOVING_ATTRIBUTE {
-                    moving_sums[0] += 1.0;
-                    moving_sums[1] += center_distance(g, pred);
-                    moving_sums[2] += 1.0 - scale_iou(g, pred);
-                    moving_sums[3] += yaw_diff(g, pred);
+                let subset = match g.attribute_name.as_str() {
+                    MOVING_ATTRIBUTE => Some(&mut moving_sums),
+                    PARKED_ATTRIBUTE => Some(&mut parked_sums),
+                    _ => None,
+                };
+                if let Some(sums) = subset {
+                    sums[0] += 1.0;
+                    sums[1] += center_distance(g, pred);
+                    sums[2] += 1.0 - scale_iou(g, pred);
+                    sums[3] += yaw_diff(g, pred);
                 }
             }
             _ => {
@@ -300,11 +309,14 @@ pub(crate) fn accumulate(
         precision,
         confidence,
         moving_sums,
+        parked_sums,
     }
 }
 
 /// The nuScenes attribute of a moving vehicle.
 pub(crate) const MOVING_ATTRIBUTE: &str = "vehicle.moving";
+/// The nuScenes attribute of a parked vehicle (one that never moves in the recording).
+pub(crate) const PARKED_ATTRIBUTE: &str = "vehicle.parked";
 
 /// numpy's pairwise summation of a contiguous float64 array (what `np.mean` / `np.sum` use):
 /// plain loop below 8 elements, 8 interleaved partial sums up to 128, halving above.

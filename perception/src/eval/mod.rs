@@ -163,6 +163,10 @@ pub struct EvalResult {
     /// TP errors on moving GT only (plain means, see [`MovingErrors`]).
     #[serde(default)]
     pub moving: MovingErrors,
+    /// The same on parked GT only (`vehicle.parked`: never moves in the recording), where the
+    /// heading cannot come from motion.
+    #[serde(default)]
+    pub parked: MovingErrors,
     /// GT boxes (any class) whose `sample_token` differs from the key they are listed under.
     #[serde(default)]
     pub n_gt_token_mismatch: usize,
@@ -563,17 +567,20 @@ pub fn evaluate(
     let w = cfg.mean_ap_weight;
     let nds = (w * map + four + score(aae)) / (w + 5.0);
     let nds_no_attr = (w * map + four) / (w + 4.0);
-    let [n_mov, t_mov, s_mov, o_mov] = md.moving_sums;
-    let moving = if n_mov > 0.0 {
-        MovingErrors {
-            n_tp: n_mov as usize,
-            ate_m: t_mov / n_mov,
-            ase: s_mov / n_mov,
-            aoe_rad: o_mov / n_mov,
+    let means = |[n, t, s, o]: [f64; 4]| {
+        if n > 0.0 {
+            MovingErrors {
+                n_tp: n as usize,
+                ate_m: t / n,
+                ase: s / n,
+                aoe_rad: o / n,
+            }
+        } else {
+            MovingErrors::default()
         }
-    } else {
-        MovingErrors::default()
     };
+    let moving = means(md.moving_sums);
+    let parked = means(md.parked_sums);
 
     let bev = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::bev_iou);
     let full = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::iou_3d);
@@ -614,6 +621,7 @@ pub fn evaluate(
         n_gt,
         n_pred: preds.len(),
         moving,
+        parked,
         n_gt_token_mismatch: audit.gt_token_mismatch,
         n_pred_token_mismatch: audit.pred_token_mismatch,
         n_pred_samples_not_in_gt: audit.pred_samples_not_in_gt,
@@ -682,6 +690,12 @@ pub fn table(r: &EvalResult) -> String {
         s,
         "  moving GT ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
         m.n_tp, m.ate_m, m.ase, m.aoe_rad
+    );
+    let p = &r.parked;
+    let _ = writeln!(
+        s,
+        "  parked GT ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
+        p.n_tp, p.ate_m, p.ase, p.aoe_rad
     );
     let _ = writeln!(
         s,
@@ -914,6 +928,32 @@ mod tests {
             "{}",
             table(&r)
         );
+    }
+
+    #[test]
+    fn moving_and_parked_gt_get_their_own_tp_errors() {
+        let mut gt = scene();
+        let attrs = ["vehicle.moving", "vehicle.parked", "vehicle.parked", ""];
+        for (b, a) in gt.results.values_mut().flatten().zip(attrs) {
+            b.attribute_name = a.into();
+        }
+        // Every GT found; the parked ones reversed by pi (the modulo-pi heading error).
+        let mut pred = gt.clone();
+        for b in pred.results.values_mut().flatten() {
+            b.detection_score = 0.9;
+            if b.attribute_name == "vehicle.parked" {
+                b.rotation = DetectionBox::rotation_from_yaw(b.yaw() + std::f64::consts::PI);
+            }
+        }
+        let r = evaluate(&gt, &pred, &EvalConfig::default()).unwrap();
+        assert_eq!((r.moving.n_tp, r.parked.n_tp), (1, 2));
+        assert!(r.moving.aoe_rad < 1e-9, "{:?}", r.moving);
+        assert!(
+            (r.parked.aoe_rad - std::f64::consts::PI).abs() < 1e-6,
+            "{:?}",
+            r.parked
+        );
+        assert!(table(&r).contains("parked GT (2 TP)"), "{}", table(&r));
     }
 
     #[test]
