@@ -295,3 +295,26 @@ fn site_description_round_trips_through_yaml_and_maps_sensor_origin() {
     let d = mat_vec(&rig.rot, [1.0, 0.0, 0.0]);
     assert!((d[2] as f64 - x.z).abs() < 1e-6);
 }
+
+#[test]
+fn every_scenario_file_in_config_loads_and_simulates_a_frame() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios");
+    let mut n = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "yaml") {
+            continue;
+        }
+        let scenario = Scenario::load(&path.display().to_string())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let mut sim = Simulator::new(scenario, 5).unwrap();
+        let frame = sim.next_frame();
+        assert!(
+            frame.sensors.iter().all(|s| s.cloud.len() > 1000),
+            "{}",
+            path.display()
+        );
+        n += 1;
+    }
+    assert!(n >= 4, "{n} scenario files");
+}
