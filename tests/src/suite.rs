@@ -147,3 +147,42 @@ impl Drop for NodeProcess {
         }
     }
 }
+
+/// Runs `cmd`, panicking with its stderr when it fails; returns its stdout parsed as JSON (the
+/// check scripts and `rsu eval --json` print one JSON object).
+pub fn json_output(cmd: &mut Command) -> serde_json::Value {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {cmd:?}: {e}"));
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed ({}): {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "{cmd:?} printed no JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
+}
+
+/// Runs the check script `tests/python/<script>` with `args` in `python`; its JSON output.
+pub fn python_check(python: &Path, script: &str, args: &[&Path]) -> serde_json::Value {
+    json_output(
+        Command::new(python)
+            .arg(crate::workspace_root().join("tests/python").join(script))
+            .args(args),
+    )
+}
+
+/// The `.mcap` file of a bag directory.
+pub fn mcap_file(bag_dir: &Path) -> PathBuf {
+    std::fs::read_dir(bag_dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", bag_dir.display()))
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap_or_else(|| panic!("no .mcap file in {}", bag_dir.display()))
+}

@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use rsu_e2e::suite::{python_with, rsu, simulate, suite_bins};
+use rsu_e2e::suite::{json_output, python_check, python_with, rsu, simulate, suite_bins};
 use rsu_e2e::workspace_root;
 
 fn label(bins: &Path, bag: &Path, out: &Path, formats: &str) {
@@ -30,18 +30,12 @@ fn label(bins: &Path, bag: &Path, out: &Path, formats: &str) {
 
 /// Runs the loader check; `labels` pairs each sequence with the labels.json of its run.
 fn check(python: &Path, root: &Path, labels: &[(&str, &Path)]) -> serde_json::Value {
-    let out = Command::new(python)
-        .arg(workspace_root().join("tests/python/check_openpcdet.py"))
-        .arg(root)
-        .args(labels.iter().map(|(s, p)| format!("{s}={}", p.display())))
-        .output()
-        .expect("runs python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("the check prints JSON")
+    json_output(
+        Command::new(python)
+            .arg(workspace_root().join("tests/python/check_openpcdet.py"))
+            .arg(root)
+            .args(labels.iter().map(|(s, p)| format!("{s}={}", p.display()))),
+    )
 }
 
 #[test]
@@ -125,18 +119,11 @@ fn kitti_export_reads_back_through_its_calibration_as_the_labels() {
     simulate(&bins, &sim, 2.0, 8);
     let out = dir.path().join("out");
     label(&bins, &sim.join("bag"), &out, "kitti,openpcdet");
-    let res = Command::new(&python)
-        .arg(workspace_root().join("tests/python/check_kitti.py"))
-        .arg(out.join("kitti"))
-        .arg(out.join("labels.json"))
-        .output()
-        .expect("runs python");
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
+    let v = python_check(
+        &python,
+        "check_kitti.py",
+        &[&out.join("kitti"), &out.join("labels.json")],
     );
-    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
     assert_eq!(v["frames"], 20, "{v}");
     assert!(v["boxes"].as_u64().unwrap() > 20, "{v}");
     // The KITTI points are the OpenPCDet points: the same float32 rows, no header.
@@ -159,18 +146,11 @@ fn openlabel_export_validates_against_the_openlabel_schema_with_one_object_per_t
     simulate(&bins, &sim, 3.0, 9);
     let out = dir.path().join("out");
     label(&bins, &sim.join("bag"), &out, "openlabel");
-    let res = Command::new(&python)
-        .arg(workspace_root().join("tests/python/check_openlabel.py"))
-        .arg(out.join("openlabel/bag.json"))
-        .arg(out.join("labels.json"))
-        .output()
-        .expect("runs python");
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
+    let v = python_check(
+        &python,
+        "check_openlabel.py",
+        &[&out.join("openlabel/bag.json"), &out.join("labels.json")],
     );
-    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
     assert_eq!(v["frames"], 30, "{v}");
     assert!(v["boxes"].as_u64().unwrap() > 30, "{v}");
     // Refined labels are tracked: fewer objects than boxes, one uuid per track.
@@ -194,18 +174,14 @@ fn nuscenes_devkit_loads_the_detection_and_tracking_results() {
     simulate(&bins, &sim, 3.0, 10);
     let out = dir.path().join("out");
     label(&bins, &sim.join("bag"), &out, "nuscenes,nuscenes-tracking");
-    let res = Command::new(&python)
-        .arg(workspace_root().join("tests/python/check_nuscenes_devkit.py"))
-        .arg(out.join("labels.json"))
-        .arg(out.join("nuscenes-tracking/results.json"))
-        .output()
-        .expect("runs python");
-    assert!(
-        res.status.success(),
-        "{}",
-        String::from_utf8_lossy(&res.stderr)
+    let v = python_check(
+        &python,
+        "check_nuscenes_devkit.py",
+        &[
+            &out.join("labels.json"),
+            &out.join("nuscenes-tracking/results.json"),
+        ],
     );
-    let v: serde_json::Value = serde_json::from_slice(&res.stdout).expect("JSON");
     let labels: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("labels.json")).unwrap()).unwrap();
     let n: usize = labels["results"]

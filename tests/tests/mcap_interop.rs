@@ -3,10 +3,7 @@
 //! every message of a simulated two-LiDAR bag, with its topics, frame ids and point counts.
 //! (Imported TUMTraf bags get the same check in tests/real_data.rs when ../shared is present.)
 
-use std::process::Command;
-
-use rsu_e2e::suite::{python_with, simulate, suite_bins};
-use rsu_e2e::workspace_root;
+use rsu_e2e::suite::{mcap_file, python_check, python_with, simulate, suite_bins};
 
 #[test]
 fn simulated_bag_decodes_in_the_official_mcap_reader_through_its_embedded_schemas() {
@@ -19,23 +16,8 @@ fn simulated_bag_decodes_in_the_official_mcap_reader_through_its_embedded_schema
     };
     let dir = tempfile::tempdir().expect("tempdir");
     simulate(&bins, dir.path(), 0.5, 4);
-    let mcap = std::fs::read_dir(dir.path().join("bag"))
-        .expect("bag dir")
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .expect("an .mcap file");
-    let out = Command::new(&python)
-        .arg(workspace_root().join("tests/python/check_mcap_ros2.py"))
-        .arg(&mcap)
-        .output()
-        .expect("runs python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let mcap = mcap_file(&dir.path().join("bag"));
+    let v = python_check(&python, "check_mcap_ros2.py", &[&mcap]);
     let topics = v.as_object().expect("an object");
     let clouds: Vec<&serde_json::Value> = topics
         .values()

@@ -15,7 +15,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use rsu_e2e::suite::{bin_dir, python_with, rsu};
+use rsu_e2e::suite::{bin_dir, json_output, mcap_file, python_check, python_with, rsu};
 use rsu_e2e::workspace_root;
 use rsu_perception::labels::{DetectionFile, VEHICLE};
 use rsu_pipeline::{BagSource, BagSourceOptions, FrameAssembler, for_each_frame};
@@ -28,19 +28,13 @@ fn shared_data() -> PathBuf {
 
 /// `rsu eval --json` of `pred` against `gt`.
 fn eval(bins: &Path, gt: &Path, pred: &Path) -> serde_json::Value {
-    let out = Command::new(bins.join("rsu"))
-        .args(["eval", "--json", "--gt"])
-        .arg(gt)
-        .arg("--pred")
-        .arg(pred)
-        .output()
-        .expect("runs rsu eval");
-    assert!(
-        out.status.success(),
-        "rsu eval: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("rsu eval --json prints JSON")
+    json_output(
+        Command::new(bins.join("rsu"))
+            .args(["eval", "--json", "--gt"])
+            .arg(gt)
+            .arg("--pred")
+            .arg(pred),
+    )
 }
 
 fn buckets(v: &serde_json::Value, key: &str) -> String {
@@ -138,23 +132,8 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
     // The official MCAP reader with mcap-ros2-support decodes the imported bag through its
     // embedded schemas.
     if let Some(python) = python_with("mcap_ros2") {
-        let mcap = std::fs::read_dir(tum.join("bag"))
-            .expect("bag dir")
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .find(|p| p.extension().is_some_and(|e| e == "mcap"))
-            .expect("an .mcap file");
-        let out = Command::new(&python)
-            .arg(workspace_root().join("tests/python/check_mcap_ros2.py"))
-            .arg(&mcap)
-            .output()
-            .expect("runs python");
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+        let mcap = mcap_file(&tum.join("bag"));
+        let v = python_check(&python, "check_mcap_ros2.py", &[&mcap]);
         let cloud = &v["/s110_lidar_ouster_south/points"];
         assert_eq!(cloud["count"], frames as u64, "{v}");
         assert_eq!(cloud["frame_ids"][0], "s110_lidar_ouster_south", "{v}");

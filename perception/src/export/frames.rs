@@ -68,15 +68,8 @@ impl Layout {
         }
     }
 
-    /// Folders of the points and the labels, and the points file's extension.
-    fn files(self) -> (&'static str, &'static str, &'static str) {
-        match self {
-            Layout::OpenPcdet => ("points", "labels", "npy"),
-            Layout::Kitti => ("velodyne", "label_2", "bin"),
-        }
-    }
-
-    /// Every per-frame folder with the extension of its files.
+    /// Every per-frame folder with the extension of its files: the points first, the labels
+    /// second, then any other (KITTI's calib).
     fn frame_dirs(self) -> &'static [(&'static str, &'static str)] {
         match self {
             Layout::OpenPcdet => &[("points", "npy"), ("labels", "txt")],
@@ -284,7 +277,7 @@ impl FrameExport {
         points: &[[f32; 4]],
     ) -> Result<(), ExportError> {
         let id = self.frame_id(index);
-        let (points_dir, _, ext) = self.layout.files();
+        let (points_dir, ext) = self.layout.frame_dirs()[0];
         let path = self.root.join(points_dir).join(format!("{id}.{ext}"));
         let flat: Vec<f32> = points.iter().flatten().copied().collect();
         let bytes = match self.layout {
@@ -338,7 +331,7 @@ impl FrameExport {
                     .iter()
                     .map(|b| self.layout.class_of(&b.detection_name)),
             );
-            let (_, labels_dir, _) = self.layout.files();
+            let (labels_dir, _) = self.layout.frame_dirs()[1];
             let path = self.root.join(labels_dir).join(format!("{id}.txt"));
             write_atomic(&path, text.as_bytes()).map_err(io_err(&path))?;
             if !frame_boxes.is_empty() {

@@ -396,6 +396,19 @@ mod tests {
 
     const SEC: i64 = 1_646_667_310;
 
+    /// Every synchronized frame of a bag, as `rsu label` reads them.
+    fn bag_frames(bag: &Path) -> Vec<rsu_perception::discovery::SyncFrame> {
+        let mut src = BagSource::open(bag, &BagSourceOptions::default()).unwrap();
+        let mut asm = FrameAssembler::new(src.placer.topics().to_vec(), 50_000_000);
+        let mut frames = Vec::new();
+        for_each_frame(&mut src, &mut asm, None, |f| {
+            frames.push(f);
+            Ok(())
+        })
+        .unwrap();
+        frames
+    }
+
     /// An ASCII PCD in the TUMTraf layout (with its `ring` SIZE 1 quirk).
     fn write_pcd(path: &Path, points: &[[f32; 3]]) {
         let mut s = String::from(
@@ -537,14 +550,7 @@ mod tests {
 
         let gt = DetectionFile::read(&out.join("gt.json")).unwrap();
         assert_eq!(gt.results.len(), 3);
-        let mut bag = BagSource::open(&out.join("bag"), &BagSourceOptions::default()).unwrap();
-        let mut asm = FrameAssembler::new(bag.placer.topics().to_vec(), 50_000_000);
-        let mut frames = Vec::new();
-        for_each_frame(&mut bag, &mut asm, None, |f| {
-            frames.push(f);
-            Ok(())
-        })
-        .unwrap();
+        let frames = bag_frames(&out.join("bag"));
         assert_eq!(frames.len(), 3);
         for (k, f) in frames.iter().enumerate() {
             // Tokens: the first sensor by name (north) names the frame.
@@ -719,14 +725,7 @@ mod tests {
         );
         let gt = DetectionFile::read(&out.join("gt.json")).unwrap();
         assert_eq!(gt.results.len(), 3);
-        let mut bag = BagSource::open(&out.join("bag"), &BagSourceOptions::default()).unwrap();
-        let mut asm = FrameAssembler::new(bag.placer.topics().to_vec(), 50_000_000);
-        let mut frames = Vec::new();
-        for_each_frame(&mut bag, &mut asm, None, |f| {
-            frames.push(f);
-            Ok(())
-        })
-        .unwrap();
+        let frames = bag_frames(&out.join("bag"));
         assert_eq!(frames.len(), 3);
         for (k, f) in frames.iter().enumerate() {
             let boxes = &gt.results[&DetectionFile::token(f.stamp_ns)];
