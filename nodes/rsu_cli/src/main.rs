@@ -1,4 +1,4 @@
-//! `rsu`: the CLI of rsu-autolabel (simulate, import, label, eval, render, demo, and the bag player `play`).
+//! `rsu`: the CLI of rsu-autolabel (simulate, import, label, eval, train, infer, render, demo, and the bag player `play`).
 //!
 //! Each subcommand lives in `cmd/<name>.rs` as an `Args` struct (clap) and a `run(args)` function,
 //! so tests and other commands (`demo`) can call them directly.
@@ -38,6 +38,14 @@ enum Command {
     /// Exit status: 0 when every point cloud was imported, 3 when some could not be read (they are
     /// named in the log and left out with their ground truth), 1 on an error.
     Import(cmd::import::Args),
+    /// Train the BEV vehicle detector on bags and their labels (from `rsu label`): writes a
+    /// checkpoint directory (model.safetensors, checkpoint.json, loss.png); resumes one.
+    Train(cmd::train::Args),
+    /// Run a detector checkpoint on a bag: writes DIR/labels.json (the format `rsu label` writes).
+    ///
+    /// Exit status: 0 when the whole bag was read, 3 when the bag is damaged and the labels cover
+    /// the frames before the damage, 1 on an error.
+    Infer(cmd::infer::Args),
     /// The main job on the embedded default: simulate, label with every method, evaluate, print the table.
     Demo(cmd::demo::Args),
     /// Bird's-eye PNG of one frame of a bag with GT and predicted boxes.
@@ -71,6 +79,8 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Eval(args) => cmd::eval::run(args).map(|()| true),
         Command::Label(args) => cmd::label::run(args).map(|s| s.complete()),
         Command::Import(args) => cmd::import::run(args).map(|s| s.complete()),
+        Command::Train(args) => cmd::train::run(args).map(|()| true),
+        Command::Infer(args) => cmd::infer::run(args).map(|s| s.complete()),
         Command::Demo(args) => cmd::demo::run(args).map(|_| true),
         Command::Render(args) => cmd::render::run(args).map(|()| true),
         Command::Topics(args) => cmd::topics::run(args).map(|()| true),

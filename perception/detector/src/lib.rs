@@ -1,0 +1,103 @@
+//! rsu_detector: a CenterPoint-style bird's-eye-view vehicle detector, trained on the labels
+//! `rsu label` writes (self-training) and run on new recordings (`rsu infer`).
+//!
+//! ```text
+//! SyncFrame --BevEncoder--> [8, n, n] pillar planes --Net--> heatmap + regression [11, m, m]
+//!        (this frame + a past frame)            (burn, CPU)          |
+//!                                                       peaks, decode, rotated NMS -> boxes
+//! ```
+//! Dense pillars on a fixed grid around the site origin (no sparse convolutions: none exist in
+//! Rust, and at an RSU's 50 m range a dense 128 x 128 grid is cheap). The backend is burn's
+//! pure-Rust CPU backend (flex), so nothing here needs a GPU or a C++ library.
+//! ROS-free, like rsu_perception: time and frames come in as arguments.
+
+mod checkpoint;
+mod decode;
+mod grid;
+mod loss;
+mod model;
+mod target;
+mod train;
+
+pub use burn::prelude::Device;
+pub use checkpoint::{
+    CheckpointError, EpochRecord, FORMAT, Manifest, TrainConfig, TrainedOn, load, save,
+};
+pub use decode::{DecodeOptions, Detection, decode};
+pub use grid::{BevEncoder, FEATURES, GridSpec};
+pub use model::{ModelConfig, Net};
+pub use target::{Flip, REGRESSION, Targets, TrainBox, assign};
+pub use train::{Progress, Sample, evaluate_loss, train};
+
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+
+/// The CPU device the detector runs on (burn's flex backend).
+pub fn cpu() -> Device {
+    Device::flex()
+}
+
+/// A trained network ready to run on frames (inference mode).
+#[derive(Debug)]
+pub struct Detector {
+    net: Net,
+    manifest: Manifest,
+    device: Device,
+}
+
+impl Detector {
+    /// Loads the checkpoint in `dir` onto the CPU.
+    pub fn load(dir: &std::path::Path) -> Result<Self, CheckpointError> {
+        let device = cpu();
+        let (net, manifest) = checkpoint::load(dir, &device)?;
+        Ok(Self {
+            net,
+            manifest,
+            device,
+        })
+    }
+
+    /// A detector from a network in memory (e.g. just trained), in inference mode.
+    pub fn from_net(net: &Net, manifest: Manifest) -> Self {
+        Self {
+            net: net.valid(),
+            manifest,
+            device: cpu(),
+        }
+    }
+
+    /// The checkpoint's manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// An encoder for this detector's grid (one per recording, fed every frame in order).
+    pub fn encoder(&self) -> BevEncoder {
+        BevEncoder::new(self.manifest.grid)
+    }
+
+    /// The boxes of one frame's feature grid (from [`Self::encoder`]).
+    pub fn detect(&self, features: &[f32], options: &DecodeOptions) -> Vec<Detection> {
+        let n = self.manifest.grid.cells();
+        let s = self.manifest.model.out_stride;
+        let m = n / s;
+        let x = Tensor::<4>::from_data(
+            TensorData::new(features.to_vec(), [1, FEATURES, n, n]),
+            &self.device,
+        );
+        let y = self.net.forward(x);
+        let hm: Vec<f32> = sigmoid(y.clone().narrow(1, 0, 1))
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let reg: Vec<f32> = y
+            .narrow(1, 1, REGRESSION)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        if hm.len() != m * m || reg.len() != REGRESSION * m * m {
+            return Vec::new();
+        }
+        decode(&self.manifest.grid, s, &hm, &reg, options)
+    }
+}

@@ -1,0 +1,192 @@
+//! The detector learns: on synthetic scenes (box-shaped point clusters on a flat ground), a
+//! small net trained for a few hundred steps finds held-out boxes, and a saved checkpoint gives
+//! the same detections after loading.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rsu_detector::{
+    BevEncoder, DecodeOptions, Detector, FORMAT, GridSpec, Manifest, ModelConfig, Net, Sample,
+    TrainBox, TrainConfig, cpu, train,
+};
+
+const SEED: u64 = 7;
+
+fn grid() -> GridSpec {
+    GridSpec {
+        range_m: 12.8,
+        cell_m: 0.8,
+        past_frames: 0,
+    }
+}
+
+/// A scene of 1-3 cars at random places and headings: points on their sides and roof, and
+/// ground points everywhere.
+fn scene(rng: &mut ChaCha8Rng) -> (Vec<[f32; 3]>, Vec<TrainBox>) {
+    let mut points = Vec::new();
+    for _ in 0..1500 {
+        points.push([rng.gen_range(-12.8..12.8), rng.gen_range(-12.8..12.8), 0.0]);
+    }
+    let mut boxes: Vec<TrainBox> = Vec::new();
+    for _ in 0..rng.gen_range(1..=3) {
+        let b = TrainBox {
+            center_m: [rng.gen_range(-9.0..9.0), rng.gen_range(-9.0..9.0), 0.75],
+            size_m: [4.4, 1.8, 1.5],
+            yaw_rad: rng.gen_range(-3.1..3.1),
+            velocity_mps: [0.0, 0.0],
+        };
+        let far = boxes
+            .iter()
+            .all(|o| (o.center_m[0] - b.center_m[0]).hypot(o.center_m[1] - b.center_m[1]) > 6.0);
+        if !far {
+            continue;
+        }
+        let (s, c) = b.yaw_rad.sin_cos();
+        for _ in 0..300 {
+            let u = rng.gen_range(-0.5f32..0.5) * b.size_m[0];
+            let v = rng.gen_range(-0.5f32..0.5) * b.size_m[1];
+            let z = rng.gen_range(0.2f32..1.5);
+            points.push([
+                b.center_m[0] + c * u - s * v,
+                b.center_m[1] + s * u + c * v,
+                z,
+            ]);
+        }
+        boxes.push(b);
+    }
+    (points, boxes)
+}
+
+fn samples(n: usize, rng: &mut ChaCha8Rng) -> Vec<Sample> {
+    let mut enc = BevEncoder::new(grid());
+    (0..n)
+        .map(|_| {
+            let (pts, boxes) = scene(rng);
+            Sample {
+                features: enc.encode_points(pts.iter().copied()),
+                boxes,
+            }
+        })
+        .collect()
+}
+
+fn manifest(epochs: usize) -> Manifest {
+    Manifest {
+        format: FORMAT.into(),
+        grid: grid(),
+        model: ModelConfig {
+            width: 8,
+            out_stride: 1,
+        },
+        train: TrainConfig {
+            batch_size: 4,
+            learning_rate: 3e-3,
+            min_score: 0.0,
+            augment: true,
+            seed: SEED,
+        },
+        epochs_planned: epochs,
+        epochs_done: 0,
+        steps_done: 0,
+        trained_on: Vec::new(),
+        history: Vec::new(),
+    }
+}
+
+#[test]
+fn finds_held_out_boxes_after_training_and_after_reloading() {
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+    let train_set = samples(64, &mut rng);
+    let held_out = samples(16, &mut rng);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let device = cpu().autodiff();
+    let mut m = manifest(12);
+    let net = Net::new(&m.model, &device);
+    let net = train(
+        net,
+        &mut m,
+        dir.path(),
+        &train_set,
+        &held_out,
+        &device,
+        |_| {},
+    )
+    .expect("training");
+    assert_eq!(m.epochs_done, 12);
+    assert_eq!(m.steps_done, 12 * 16);
+    let first = &m.history[0];
+    let last = m.history.last().expect("history");
+    assert!(
+        last.train_loss < 0.5 * first.train_loss,
+        "loss {} -> {}",
+        first.train_loss,
+        last.train_loss
+    );
+    assert!(last.val_loss.expect("val") < first.val_loss.expect("val"));
+
+    // Held-out recall: a detection within 1 m of every box, and few extra ones.
+    let detector = Detector::from_net(&net, m.clone());
+    let options = DecodeOptions {
+        score_threshold: 0.3,
+        ..DecodeOptions::default()
+    };
+    let (mut found, mut total, mut extra) = (0, 0, 0);
+    let mut all = Vec::new();
+    for s in &held_out {
+        let d = detector.detect(&s.features, &options);
+        total += s.boxes.len();
+        let hits = s
+            .boxes
+            .iter()
+            .filter(|b| {
+                d.iter().any(|x| {
+                    (x.center_m[0] - b.center_m[0]).hypot(x.center_m[1] - b.center_m[1]) < 1.0
+                })
+            })
+            .count();
+        found += hits;
+        extra += d.len().saturating_sub(hits);
+        all.push(d);
+    }
+    assert!(found * 10 >= total * 8, "found {found} of {total}");
+    assert!(extra * 5 <= total, "{extra} extra boxes for {total}");
+
+    // The saved checkpoint detects the same boxes.
+    let loaded = Detector::load(dir.path()).expect("load");
+    // (The history's floats round-trip through JSON to the last digit or so.)
+    let lm = loaded.manifest();
+    assert_eq!(
+        (lm.grid, lm.model, lm.steps_done),
+        (m.grid, m.model, m.steps_done)
+    );
+    assert_eq!(lm.history.len(), m.history.len());
+    for (s, d) in held_out.iter().zip(&all) {
+        let e = loaded.detect(&s.features, &options);
+        assert_eq!(e.len(), d.len());
+        for (a, b) in d.iter().zip(&e) {
+            assert!(
+                (a.score - b.score).abs() < 1e-4 && (a.center_m[0] - b.center_m[0]).abs() < 1e-3
+            );
+        }
+    }
+}
+
+#[test]
+fn a_checkpoint_with_other_weights_is_refused_by_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let device = cpu();
+    let m = manifest(1);
+    rsu_detector::save(dir.path(), &Net::new(&m.model, &device), &m).expect("save");
+    // The manifest now says a wider net than the weights hold.
+    let mut wider = m.clone();
+    wider.model.width = 16;
+    let text = serde_json::to_string(&wider).expect("json");
+    std::fs::write(dir.path().join("checkpoint.json"), text).expect("write");
+    let e = Detector::load(dir.path()).expect_err("mismatch");
+    assert!(e.to_string().contains("model.safetensors"), "{e}");
+    std::fs::write(dir.path().join("checkpoint.json"), "{}").expect("write");
+    let e = Detector::load(dir.path()).expect_err("not ours");
+    assert!(
+        e.to_string().contains("not an rsu detector checkpoint"),
+        "{e}"
+    );
+}

@@ -1,0 +1,175 @@
+//! The detector end to end through the CLI contracts: `rsu label` labels a simulated recording,
+//! `rsu train` trains a small detector on those labels (a tiny grid, a few hundred steps), `rsu
+//! infer` runs it on a held-out recording and `rsu eval` scores it against that recording's
+//! ground truth; a second `rsu train` resumes the checkpoint.
+
+use std::path::Path;
+use std::process::Command;
+
+use rsu_e2e::suite::{json_output, rsu, simulate, suite_bins};
+
+/// Epochs of the first run (the resumed run adds one).
+const EPOCHS: usize = 6;
+/// The tiny grid: 25.6 m around the site origin at 0.8 m (64 x 64 cells).
+const RANGE_M: &str = "25.6";
+/// Evaluation range, inside the grid.
+const EVAL_RANGE_M: &str = "24";
+/// The held-out mAP the test asks for. A net that has learned nothing scores 0 (its heatmap
+/// stays at the 0.1 prior everywhere: no peak reaches a box); with the steps below it measured
+/// 0.6-0.8 here. 0.3 leaves room for other CPUs' float rounding while still failing a detector
+/// that finds fewer than about a third of the vehicles where they are.
+const MIN_HELD_OUT_MAP: f64 = 0.3;
+
+fn train(bins: &Path, bag: &Path, labels: &Path, ckpt: &Path, epochs: usize) {
+    rsu(
+        bins,
+        &[
+            "train",
+            "--bags",
+            &bag.display().to_string(),
+            "--labels",
+            &labels.display().to_string(),
+            "--out",
+            &ckpt.display().to_string(),
+            "--epochs",
+            &epochs.to_string(),
+            "--range-m",
+            RANGE_M,
+            "--width",
+            "8",
+            "--out-stride",
+            "1",
+            "--learning-rate",
+            "3e-3",
+            "--quiet",
+        ],
+    );
+}
+
+fn manifest(ckpt: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(ckpt.join("checkpoint.json")).expect("checkpoint.json");
+    serde_json::from_str(&text).expect("checkpoint.json is JSON")
+}
+
+#[test]
+fn detector_trained_on_discovered_labels_finds_vehicles_in_a_held_out_recording() {
+    let bins = suite_bins().unwrap_or_else(|e| panic!("{e}"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (train_sim, held_out) = (dir.path().join("train"), dir.path().join("held_out"));
+    simulate(&bins, &train_sim, 12.0, 21);
+    simulate(&bins, &held_out, 4.0, 22);
+    let labels_dir = train_sim.join("labels");
+    rsu(
+        &bins,
+        &[
+            "label",
+            "--bag",
+            &train_sim.join("bag").display().to_string(),
+            "--out",
+            &labels_dir.display().to_string(),
+            "--quiet",
+        ],
+    );
+    let labels = labels_dir.join("labels.json");
+    let ckpt = dir.path().join("ckpt");
+    train(&bins, &train_sim.join("bag"), &labels, &ckpt, EPOCHS);
+
+    let m = manifest(&ckpt);
+    let history = m["history"].as_array().expect("history");
+    assert_eq!(history.len(), EPOCHS);
+    let loss = |i: usize| history[i]["train_loss"].as_f64().expect("train_loss");
+    let val = |i: usize| history[i]["val_loss"].as_f64().expect("val_loss");
+    eprintln!(
+        "train loss {:.3} -> {:.3}, val {:.3} -> {:.3}, {} steps",
+        loss(0),
+        loss(EPOCHS - 1),
+        val(0),
+        val(EPOCHS - 1),
+        m["steps_done"]
+    );
+    assert!(loss(EPOCHS - 1) < 0.6 * loss(0), "training loss must fall");
+    assert!(val(EPOCHS - 1) < val(0), "validation loss must fall");
+    assert!(ckpt.join("model.safetensors").is_file());
+    assert!(ckpt.join("loss.png").is_file());
+
+    let out = dir.path().join("infer");
+    rsu(
+        &bins,
+        &[
+            "infer",
+            "--bag",
+            &held_out.join("bag").display().to_string(),
+            "--checkpoint",
+            &ckpt.display().to_string(),
+            "--out",
+            &out.display().to_string(),
+            "--quiet",
+        ],
+    );
+    let pred: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("labels.json")).expect("labels.json"),
+    )
+    .expect("labels.json is JSON");
+    let gt: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(held_out.join("gt.json")).expect("gt"))
+            .expect("gt is JSON");
+    let keys = |v: &serde_json::Value| {
+        v["results"]
+            .as_object()
+            .expect("results")
+            .keys()
+            .cloned()
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(keys(&pred), keys(&gt), "every frame of the bag has a key");
+    let eval = json_output(Command::new(bins.join("rsu")).args([
+        "eval",
+        "--gt",
+        &held_out.join("gt.json").display().to_string(),
+        "--pred",
+        &out.join("labels.json").display().to_string(),
+        "--range-m",
+        EVAL_RANGE_M,
+        "--json",
+    ]));
+    let map = eval["mAP"].as_f64().expect("mAP");
+    eprintln!(
+        "held-out mAP {map:.3} NDS {:.3} recall BEV 0.3 {:.3}",
+        eval["NDS"], eval["recall_bev_iou03"]
+    );
+    assert!(map >= MIN_HELD_OUT_MAP, "held-out mAP {map}");
+
+    // Resume: one more epoch on top of the checkpoint.
+    train(&bins, &train_sim.join("bag"), &labels, &ckpt, EPOCHS + 1);
+    let m2 = manifest(&ckpt);
+    assert_eq!(m2["epochs_done"], EPOCHS + 1);
+    assert_eq!(m2["history"].as_array().expect("history").len(), EPOCHS + 1);
+    assert_eq!(m2["history"][0], m["history"][0], "the first epochs are kept");
+}
+
+#[test]
+fn train_names_a_bag_without_matching_labels() {
+    let bins = suite_bins().unwrap_or_else(|e| panic!("{e}"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    simulate(&bins, &dir.path().join("a"), 1.0, 1);
+    let labels = dir.path().join("other.json");
+    std::fs::write(&labels, r#"{"meta": {}, "results": {"5": []}}"#).expect("write");
+    let out = Command::new(bins.join("rsu"))
+        .args(["train", "--bags"])
+        .arg(dir.path().join("a/bag"))
+        .arg("--labels")
+        .arg(&labels)
+        .arg("--out")
+        .arg(dir.path().join("ck"))
+        .output()
+        .expect("run rsu");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no frame of") && err.contains("other.json"), "{err}");
+    let two = Command::new(bins.join("rsu"))
+        .args(["train", "--bags", "x,y", "--labels", "z", "--out"])
+        .arg(dir.path().join("ck"))
+        .output()
+        .expect("run rsu");
+    assert!(String::from_utf8_lossy(&two.stderr).contains("one labels file per bag"));
+}
