@@ -44,12 +44,14 @@ fail=0
 deps() {
     cargo tree --offline -q -p "$1" -e normal --prefix none | sed 1d | cut -d' ' -f1 | sort -u
 }
-# rsu_msgs and rsu_perception depend on no project crate; rsu_perception and the pipeline cores
-# (rsu_pipeline) on no DDS or async runtime.
-for krate in rsu_msgs rsu_perception rsu_pipeline; do
+# rsu_msgs and rsu_perception depend on no project crate; rsu_perception, the detector
+# (rsu_detector: rsu_perception only) and the pipeline cores (rsu_pipeline) on no DDS or async
+# runtime.
+for krate in rsu_msgs rsu_perception rsu_detector rsu_pipeline; do
     case $krate in
         rsu_msgs) forbidden='^rsu_' ;;
         rsu_perception) forbidden='^(rsu_|ros2-client$|rustdds$|tokio$)' ;;
+        rsu_detector) forbidden='^(rsu_(msgs|pipeline|bag|node)|ros2-client|rustdds|tokio)$' ;;
         *) forbidden='^(ros2-client|rustdds|tokio|rsu_node)$' ;;
     esac
     list=$(deps "$krate") || { echo "layering: cargo tree -p $krate failed" >&2; exit 2; }
@@ -57,6 +59,7 @@ for krate in rsu_msgs rsu_perception rsu_pipeline; do
         case $krate in
             rsu_msgs) manifest=msgs/Cargo.toml ;;
             rsu_perception) manifest=perception/Cargo.toml ;;
+            rsu_detector) manifest=perception/detector/Cargo.toml ;;
             *) manifest=nodes/$krate/Cargo.toml ;;
         esac
         line=$(grep -n "^$dep[ .=]" "$manifest" | cut -d: -f1 | head -n 1)

@@ -144,7 +144,10 @@ fn detector_trained_on_discovered_labels_finds_vehicles_in_a_held_out_recording(
     let m2 = manifest(&ckpt);
     assert_eq!(m2["epochs_done"], EPOCHS + 1);
     assert_eq!(m2["history"].as_array().expect("history").len(), EPOCHS + 1);
-    assert_eq!(m2["history"][0], m["history"][0], "the first epochs are kept");
+    assert_eq!(
+        m2["history"][0], m["history"][0],
+        "the first epochs are kept"
+    );
 }
 
 #[test]
@@ -165,7 +168,10 @@ fn train_names_a_bag_without_matching_labels() {
         .expect("run rsu");
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("no frame of") && err.contains("other.json"), "{err}");
+    assert!(
+        err.contains("no frame of") && err.contains("other.json"),
+        "{err}"
+    );
     let two = Command::new(bins.join("rsu"))
         .args(["train", "--bags", "x,y", "--labels", "z", "--out"])
         .arg(dir.path().join("ck"))

@@ -9,6 +9,7 @@ use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
+use crate::calibrate::Platt;
 use crate::grid::GridSpec;
 use crate::model::{ModelConfig, Net};
 
@@ -118,6 +119,10 @@ pub struct Manifest {
     pub trained_on: Vec<TrainedOn>,
     /// One record per epoch done.
     pub history: Vec<EpochRecord>,
+    /// The score calibration fitted on the held-out frames after the last epoch (`None`: too
+    /// few held-out detections, or none held out; scores are then the heatmap peaks).
+    #[serde(default)]
+    pub calibration: Option<Platt>,
 }
 
 impl Manifest {

@@ -11,6 +11,7 @@
 //! pure-Rust CPU backend (flex), so nothing here needs a GPU or a C++ library.
 //! ROS-free, like rsu_perception: time and frames come in as arguments.
 
+mod calibrate;
 mod checkpoint;
 mod decode;
 mod grid;
@@ -20,6 +21,7 @@ mod target;
 mod train;
 
 pub use burn::prelude::Device;
+pub use calibrate::{MATCH_DISTANCE_M, Platt, match_frame};
 pub use checkpoint::{
     CheckpointError, EpochRecord, FORMAT, Manifest, TrainConfig, TrainedOn, load, save,
 };
@@ -76,28 +78,51 @@ impl Detector {
         BevEncoder::new(self.manifest.grid)
     }
 
-    /// The boxes of one frame's feature grid (from [`Self::encoder`]).
+    /// The boxes of one frame's feature grid (from [`Self::encoder`]), scored by the checkpoint's
+    /// calibration when it has one; `options.score_threshold` applies to that score.
     pub fn detect(&self, features: &[f32], options: &DecodeOptions) -> Vec<Detection> {
-        let n = self.manifest.grid.cells();
-        let s = self.manifest.model.out_stride;
-        let m = n / s;
-        let x = Tensor::<4>::from_data(
-            TensorData::new(features.to_vec(), [1, FEATURES, n, n]),
-            &self.device,
-        );
-        let y = self.net.forward(x);
-        let hm: Vec<f32> = sigmoid(y.clone().narrow(1, 0, 1))
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
-        let reg: Vec<f32> = y
-            .narrow(1, 1, REGRESSION)
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
-        if hm.len() != m * m || reg.len() != REGRESSION * m * m {
-            return Vec::new();
+        let Some(platt) = self.manifest.calibration else {
+            return detect_raw(&self.net, &self.manifest, features, options, &self.device);
+        };
+        let raw = DecodeOptions {
+            score_threshold: platt.inverse(options.score_threshold),
+            ..*options
+        };
+        let mut d = detect_raw(&self.net, &self.manifest, features, &raw, &self.device);
+        for x in &mut d {
+            x.score = platt.apply(x.score);
         }
-        decode(&self.manifest.grid, s, &hm, &reg, options)
+        d
     }
+}
+
+/// The boxes of one frame with the heatmap peak as their score.
+pub(crate) fn detect_raw(
+    net: &Net,
+    manifest: &Manifest,
+    features: &[f32],
+    options: &DecodeOptions,
+    device: &Device,
+) -> Vec<Detection> {
+    let n = manifest.grid.cells();
+    let s = manifest.model.out_stride;
+    let m = n / s;
+    let x = Tensor::<4>::from_data(
+        TensorData::new(features.to_vec(), [1, FEATURES, n, n]),
+        device,
+    );
+    let y = net.forward(x);
+    let hm: Vec<f32> = sigmoid(y.clone().narrow(1, 0, 1))
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap_or_default();
+    let reg: Vec<f32> = y
+        .narrow(1, 1, REGRESSION)
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap_or_default();
+    if hm.len() != m * m || reg.len() != REGRESSION * m * m {
+        return Vec::new();
+    }
+    decode(&manifest.grid, s, &hm, &reg, options)
 }

@@ -10,7 +10,9 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::calibrate::{Platt, match_frame};
 use crate::checkpoint::{self, CheckpointError, EpochRecord, Manifest};
+use crate::decode::DecodeOptions;
 use crate::grid::FEATURES;
 use crate::loss::{BatchTargets, loss};
 use crate::model::Net;
@@ -174,9 +176,33 @@ pub fn train(
             val_loss,
             seconds: started.elapsed().as_secs_f64(),
         });
+        if epoch == manifest.epochs_planned {
+            manifest.calibration = calibrate(&net, manifest, val, device);
+        }
         checkpoint::save(dir, &net, manifest)?;
     }
     Ok(net)
+}
+
+/// Lowest peak kept when fitting the calibration (below it boxes are noise either way).
+const CALIBRATION_MIN_PEAK: f32 = 0.01;
+
+/// The score calibration of `net` on the held-out frames.
+fn calibrate(net: &Net, manifest: &Manifest, val: &[Sample], device: &Device) -> Option<Platt> {
+    let plain = net.valid();
+    let device = device.clone().without_autodiff();
+    let options = DecodeOptions {
+        score_threshold: CALIBRATION_MIN_PEAK,
+        ..DecodeOptions::default()
+    };
+    let pairs: Vec<(f32, bool)> = val
+        .iter()
+        .flat_map(|s| {
+            let d = crate::detect_raw(&plain, manifest, &s.features, &options, &device);
+            match_frame(&d, &s.boxes)
+        })
+        .collect();
+    Platt::fit(&pairs)
 }
 
 #[cfg(test)]

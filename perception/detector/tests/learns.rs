@@ -89,6 +89,7 @@ fn manifest(epochs: usize) -> Manifest {
         steps_done: 0,
         trained_on: Vec::new(),
         history: Vec::new(),
+        calibration: None,
     }
 }
 
@@ -123,6 +124,9 @@ fn finds_held_out_boxes_after_training_and_after_reloading() {
     );
     assert!(last.val_loss.expect("val") < first.val_loss.expect("val"));
 
+    // The calibration was fitted on the held-out frames and keeps the ranking.
+    let platt = m.calibration.expect("calibrated");
+    assert!(platt.samples >= 16 && platt.positives > 0, "{platt:?}");
     // Held-out recall: a detection within 1 m of every box, and few extra ones.
     let detector = Detector::from_net(&net, m.clone());
     let options = DecodeOptions {

@@ -178,6 +178,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             steps_done: 0,
             trained_on: Vec::new(),
             history: Vec::new(),
+            calibration: None,
         };
         (rsu_detector::Net::new(&model, &device), m)
     };
