@@ -163,10 +163,11 @@ pub fn train(
             });
         }
         let steps = steps_per_epoch.max(1) as f64;
-        let val_loss = (!val.is_empty()).then(|| {
-            let plain = net.valid();
-            evaluate_loss(&plain, manifest, val, &device.clone().without_autodiff())
-        });
+        // The net in inference mode, for the held-out loss and (after the last epoch) calibration.
+        let plain = net.valid();
+        let plain_device = device.clone().without_autodiff();
+        let val_loss =
+            (!val.is_empty()).then(|| evaluate_loss(&plain, manifest, val, &plain_device));
         manifest.epochs_done = epoch;
         manifest.history.push(EpochRecord {
             epoch,
@@ -177,7 +178,7 @@ pub fn train(
             seconds: started.elapsed().as_secs_f64(),
         });
         if epoch == manifest.epochs_planned {
-            manifest.calibration = calibrate(&net, manifest, val, device);
+            manifest.calibration = calibrate(&plain, manifest, val, &plain_device);
         }
         checkpoint::save(dir, &net, manifest)?;
     }
@@ -187,10 +188,8 @@ pub fn train(
 /// Lowest peak kept when fitting the calibration (below it boxes are noise either way).
 const CALIBRATION_MIN_PEAK: f32 = 0.01;
 
-/// The score calibration of `net` on the held-out frames.
-fn calibrate(net: &Net, manifest: &Manifest, val: &[Sample], device: &Device) -> Option<Platt> {
-    let plain = net.valid();
-    let device = device.clone().without_autodiff();
+/// The score calibration of `plain` (inference mode, on the plain `device`) on the held-out frames.
+fn calibrate(plain: &Net, manifest: &Manifest, val: &[Sample], device: &Device) -> Option<Platt> {
     let options = DecodeOptions {
         score_threshold: CALIBRATION_MIN_PEAK,
         ..DecodeOptions::default()
@@ -198,7 +197,7 @@ fn calibrate(net: &Net, manifest: &Manifest, val: &[Sample], device: &Device) ->
     let pairs: Vec<(f32, bool)> = val
         .iter()
         .flat_map(|s| {
-            let d = crate::detect_raw(&plain, manifest, &s.features, &options, &device);
+            let d = crate::detect_raw(plain, manifest, &s.features, &options, device);
             match_frame(&d, &s.boxes)
         })
         .collect();

@@ -111,19 +111,11 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
 
 /// A progress bar over `n` point clouds (hidden with --quiet).
 fn progress(quiet: bool, n: usize) -> indicatif::ProgressBar {
-    let bar = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(n as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "rsu import [{bar:30}] {pos}/{len} point clouds, {per_sec}, ETA {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar
+    super::progress_bar(
+        quiet,
+        n as u64,
+        "rsu import [{bar:30}] {pos}/{len} point clouds, {per_sec}, ETA {eta}",
+    )
 }
 
 /// A bag with /tf_static (`site -> sensor` per sensor, stamped `stamp_ns`) and one cloud topic per

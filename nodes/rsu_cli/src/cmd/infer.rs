@@ -67,16 +67,10 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let mut encoder = detector.encoder();
     let mut results: BTreeMap<String, Vec<DetectionBox>> = BTreeMap::new();
     let mut times_ms = Vec::new();
-    let bar = if args.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(0)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "infer [{bar:30}] {pos}/{len} frames {per_sec} eta {eta} {msg}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    let bar = super::progress_bar(
+        args.quiet,
+        0,
+        "infer [{bar:30}] {pos}/{len} frames {per_sec} eta {eta}",
     );
     let bag_error = for_each_frame(
         &args.bag,
@@ -116,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     .with_context(|| format!("reading --bag {}", args.bag.display()))?;
     bar.finish_and_clear();
     let mean_ms = times_ms.iter().sum::<f64>() / times_ms.len().max(1) as f64;
-    let p95 = quantile_nearest_rank(&mut times_ms.clone(), 0.95).unwrap_or(0.0);
+    let p95 = quantile_nearest_rank(&mut times_ms, 0.95).unwrap_or(0.0);
     let boxes: usize = results.values().map(Vec::len).sum();
     let mut meta = BTreeMap::new();
     meta.insert("method".into(), json!("detector"));

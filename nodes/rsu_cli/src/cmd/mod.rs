@@ -12,3 +12,18 @@ pub mod render;
 pub mod simulate;
 pub mod topics;
 pub mod train;
+
+/// A progress bar drawn with `template` (indicatif's syntax) over `len` steps; hidden when `quiet`.
+pub fn progress_bar(quiet: bool, len: u64, template: &str) -> indicatif::ProgressBar {
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(len)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar
+}

@@ -229,7 +229,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "features computed"
     );
 
-    let bar = progress_bar(args.quiet);
+    let bar = super::progress_bar(
+        args.quiet,
+        0,
+        "{msg} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta}",
+    );
     let started = Instant::now();
     let first_step = manifest.steps_done;
     let net = rsu_detector::train(
@@ -269,20 +273,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-fn progress_bar(quiet: bool) -> indicatif::ProgressBar {
-    if quiet {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(0);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:30}] {pos}/{len} steps {per_sec} eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar
 }
 
 /// The training and validation loss per epoch as a PNG (log scale).
