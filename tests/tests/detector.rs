@@ -1,7 +1,8 @@
 //! The detector end to end through the CLI contracts: `rsu label` labels a simulated recording,
 //! `rsu train` trains a small detector on those labels (a tiny grid, a few hundred steps), `rsu
 //! infer` runs it on a held-out recording and `rsu eval` scores it against that recording's
-//! ground truth; a second `rsu train` resumes the checkpoint.
+//! ground truth; a second `rsu train` resumes the checkpoint; `rsu self-train` takes that
+//! checkpoint as its first round and runs a second one on its refined pseudo-labels.
 
 use std::path::Path;
 use std::process::Command;
@@ -19,6 +20,11 @@ const EVAL_RANGE_M: &str = "24";
 /// 0.6-0.8 here. 0.3 leaves room for other CPUs' float rounding while still failing a detector
 /// that finds fewer than about a third of the vehicles where they are.
 const MIN_HELD_OUT_MAP: f64 = 0.3;
+
+/// The pseudo-labels' mAP on the training recording the test asks for, each round: the tiny
+/// detector's boxes after tracking and refinement. MEASURED below; chosen with room for other
+/// CPUs' rounding, and far above what an untrained detector's (no box) would score.
+const MIN_PSEUDO_LABEL_MAP: f64 = 0.3;
 
 fn train(bins: &Path, bag: &Path, labels: &Path, ckpt: &Path, epochs: usize) {
     rsu(
@@ -148,6 +154,118 @@ fn detector_trained_on_discovered_labels_finds_vehicles_in_a_held_out_recording(
         m2["history"][0], m["history"][0],
         "the first epochs are kept"
     );
+
+    self_train_from(&bins, dir.path(), &train_sim, &held_out, &ckpt, &keys(&gt));
+}
+
+/// `rsu self-train` with `ckpt` as round 1 and one more round warm-started from it: pseudo-labels
+/// of the training bag refined through the tracker, the table, and a rerun that finds every
+/// round done.
+fn self_train_from(
+    bins: &Path,
+    dir: &Path,
+    train_sim: &Path,
+    held_out: &Path,
+    ckpt: &Path,
+    held_out_keys: &[String],
+) {
+    let out = dir.join("self_train");
+    let train_gt = train_sim.join("gt.json");
+    let args = [
+        "self-train",
+        "--bags",
+        &train_sim.join("bag").display().to_string(),
+        "--labels",
+        &train_sim.join("labels/labels.json").display().to_string(),
+        "--first",
+        &ckpt.display().to_string(),
+        "--rounds",
+        "2",
+        "--epochs",
+        "2",
+        "--learning-rate",
+        "3e-3",
+        "--eval-bag",
+        &held_out.join("bag").display().to_string(),
+        "--eval-gt",
+        &held_out.join("gt.json").display().to_string(),
+        "--gt",
+        &train_gt.display().to_string(),
+        "--eval-range-m",
+        EVAL_RANGE_M,
+        "--quiet",
+    ];
+    rsu(bins, &args);
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{p:?}: {e}")))
+            .unwrap_or_else(|e| panic!("{p:?}: {e}"))
+    };
+    let rounds = read(&out.join("rounds.json"));
+    let rows = rounds.as_array().expect("rounds.json is a list");
+    assert_eq!(rows.len(), 3, "round 0 (the input labels) and 2 rounds");
+    eprintln!(
+        "{}",
+        std::fs::read_to_string(out.join("rounds.md")).expect("rounds.md")
+    );
+    assert!(out.join("rounds.png").is_file());
+    let score = |r: usize, of: &str, key: &str| {
+        rows[r][of][key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("round {r} {of}.{key}: {}", rows[r]))
+    };
+    for r in 1..=2 {
+        let map = score(r, "detector", "mAP");
+        assert!(map >= MIN_HELD_OUT_MAP, "round {r}: held-out mAP {map}");
+        // Pseudo-labels: every frame of the training bag keyed, boxes tracked (track ids)
+        // and scored against the training bag's ground truth.
+        let labels = read(&out.join(format!("round-{r}/labels/0.json")));
+        let results = labels["results"].as_object().expect("results");
+        let gt = read(&train_gt);
+        let gt_keys: Vec<&String> = gt["results"].as_object().expect("results").keys().collect();
+        assert_eq!(results.keys().collect::<Vec<_>>(), gt_keys);
+        let boxes: Vec<&serde_json::Value> = results
+            .values()
+            .flat_map(|v| v.as_array().expect("boxes"))
+            .collect();
+        assert!(
+            boxes.len() > 100,
+            "round {r}: {} pseudo-labels",
+            boxes.len()
+        );
+        assert!(
+            boxes.iter().all(|b| b["track_id"].is_u64()),
+            "refined through the tracker"
+        );
+        assert_eq!(labels["meta"]["round"], r);
+        let map = score(r, "labels", "mAP");
+        assert!(
+            map >= MIN_PSEUDO_LABEL_MAP,
+            "round {r}: pseudo-label mAP {map}"
+        );
+        let eval = read(&out.join(format!("round-{r}/eval/labels.json")));
+        let keys: Vec<&String> = eval["results"]
+            .as_object()
+            .expect("results")
+            .keys()
+            .collect();
+        assert_eq!(keys.len(), held_out_keys.len());
+    }
+    let m = manifest(&out.join("round-2/checkpoint"));
+    assert_eq!(m["initialized_from"], ckpt.display().to_string());
+    assert_eq!(m["epochs_done"], 2);
+    assert_eq!(
+        m["trained_on"][0]["labels"],
+        out.join("round-1/labels/0.json").display().to_string()
+    );
+
+    // Run again: every round is found done and the table is the same.
+    rsu(bins, &args);
+    let again = read(&out.join("rounds.json"));
+    for (a, b) in again.as_array().expect("list").iter().zip(rows) {
+        for key in ["detector", "labels", "label_boxes", "kept_detections"] {
+            assert_eq!(a[key], b[key], "{key}");
+        }
+    }
 }
 
 #[test]

@@ -46,6 +46,17 @@ enum Command {
     /// Exit status: 0 when the whole bag was read, 3 when the bag is damaged and the labels cover
     /// the frames before the damage, 1 on an error.
     Infer(cmd::infer::Args),
+    /// Self-training rounds: train on discovered labels, pseudo-label the bags with the detector
+    /// (score filter, tracking, offline refinement), retrain; evaluates each round and writes
+    /// the rounds table (rounds.md, rounds.json, rounds.png).
+    ///
+    /// Exit status: 0 when every bag was read to its end, 3 when one is damaged (its frames
+    /// before the damage were used), 1 on an error.
+    SelfTrain(cmd::self_train::Args),
+    /// Fine-tune a detector on a few manually labeled frames (chosen least-confident first or
+    /// at random), alone or mixed with the other frames' pseudo-labels: writes the selection
+    /// and a checkpoint.
+    FineTune(cmd::fine_tune::Args),
     /// The main job on the embedded default: simulate, label with every method, evaluate, print the table.
     Demo(cmd::demo::Args),
     /// Bird's-eye PNG of one frame of a bag with GT and predicted boxes.
@@ -79,8 +90,10 @@ fn main() -> anyhow::Result<ExitCode> {
         Command::Eval(args) => cmd::eval::run(args).map(|()| true),
         Command::Label(args) => cmd::label::run(args).map(|s| s.complete()),
         Command::Import(args) => cmd::import::run(args).map(|s| s.complete()),
-        Command::Train(args) => cmd::train::run(args).map(|()| true),
+        Command::Train(args) => cmd::train::run(args).map(|_| true),
         Command::Infer(args) => cmd::infer::run(args).map(|s| s.complete()),
+        Command::FineTune(args) => cmd::fine_tune::run(args).map(|()| true),
+        Command::SelfTrain(args) => cmd::self_train::run(args).map(|s| s.complete),
         Command::Demo(args) => cmd::demo::run(args).map(|_| true),
         Command::Render(args) => cmd::render::run(args).map(|()| true),
         Command::Topics(args) => cmd::topics::run(args).map(|()| true),
@@ -91,4 +104,16 @@ fn main() -> anyhow::Result<ExitCode> {
     } else {
         ExitCode::from(EXIT_PARTIAL)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_subcommand_s_arguments_are_well_formed() {
+        // clap's own consistency checks (duplicate ids or flags, bad `requires`), which a
+        // release build does not run.
+        <Cli as clap::CommandFactory>::command().debug_assert();
+    }
 }

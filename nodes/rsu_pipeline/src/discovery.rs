@@ -14,7 +14,9 @@ use std::collections::BTreeMap;
 use nalgebra::Isometry3;
 use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
-use rsu_perception::discovery::{Discoverer, DiscoveryParams, FrameStats, SensorCloud, SyncFrame};
+use rsu_perception::discovery::{
+    BoxPrior, Discoverer, DiscoveryParams, FrameStats, PriorParams, SensorCloud, SyncFrame,
+};
 use rsu_perception::ground::{GroundModel, GroundParamsError};
 use rsu_perception::sync::{ApproxSync, Group, SyncStats};
 use rsu_perception::transform::transform_points;
@@ -296,6 +298,31 @@ impl DiscoveryCore {
         if let Some(kind) = stats.clustering_error {
             *self.clustering_errors.entry(kind).or_default() += 1;
         }
+        let objects = ObjectFrame {
+            stamp_ns: frame.stamp_ns,
+            objects,
+        };
+        DiscoveredFrame {
+            msg: to_discovered_msg(&objects, &self.site_frame, &self.sensor_names),
+            stats,
+            frame,
+        }
+    }
+    /// The objects of boxes another detector found in one synchronized frame (self-training's
+    /// pseudo-labels, the detector node): each box with the frame's non-ground points inside it
+    /// ([`Discoverer::objects_in_boxes`]), as the message the tracker and recorder cores take.
+    pub fn boxes_frame(
+        &mut self,
+        frame: SyncFrame,
+        boxes: &[BoxPrior],
+        prior: &PriorParams,
+    ) -> DiscoveredFrame {
+        let objects = self.discoverer.objects_in_boxes(&frame, boxes, prior);
+        let stats = FrameStats {
+            learned_ground: self.discoverer.ground().is_learned(),
+            objects: objects.len() as u32,
+            ..FrameStats::default()
+        };
         let objects = ObjectFrame {
             stamp_ns: frame.stamp_ns,
             objects,

@@ -56,6 +56,7 @@ fn manifest(g: GridSpec) -> Manifest {
         trained_on: Vec::new(),
         history: Vec::new(),
         calibration: None,
+        initialized_from: None,
     }
 }
 

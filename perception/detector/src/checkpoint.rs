@@ -123,6 +123,10 @@ pub struct Manifest {
     /// few held-out detections, or none held out; scores are then the heatmap peaks).
     #[serde(default)]
     pub calibration: Option<Platt>,
+    /// The checkpoint whose weights training started from (`rsu train --init`, a self-training
+    /// round warm-started from the one before, fine-tuning), `None` for random weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub initialized_from: Option<String>,
 }
 
 impl Manifest {

@@ -17,6 +17,7 @@ mod decode;
 mod grid;
 mod loss;
 mod model;
+mod select;
 mod target;
 mod train;
 
@@ -28,6 +29,7 @@ pub use checkpoint::{
 pub use decode::{DecodeOptions, Detection, decode};
 pub use grid::{BevEncoder, FEATURES, GridSpec};
 pub use model::{ModelConfig, Net};
+pub use select::{CONFIDENT_SCORE, Candidate, FOUND_SCORE, least_confident, uncertainty};
 pub use target::{Flip, REGRESSION, Targets, TrainBox, assign};
 pub use train::{Progress, Sample, evaluate_loss, train};
 

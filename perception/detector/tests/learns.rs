@@ -90,6 +90,7 @@ fn manifest(epochs: usize) -> Manifest {
         trained_on: Vec::new(),
         history: Vec::new(),
         calibration: None,
+        initialized_from: None,
     }
 }
 

@@ -14,6 +14,7 @@
 
 mod articulation;
 pub mod modest;
+mod prior;
 mod score;
 mod solidity;
 
@@ -24,6 +25,7 @@ use std::sync::Arc;
 /// The discoverer's input types, defined in [`crate::sync`] (re-exported here for the old path).
 pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
+pub use prior::{BoxPrior, PriorParams};
 pub use score::{ScoreInputs, score};
 pub use solidity::{LowestPointMap, SolidityParams};
 
@@ -394,6 +396,68 @@ impl Discoverer {
         let objects = discovered_objects(found, &agg, self.window.len() as u32, self.num_sensors);
         stats.objects = objects.len() as u32;
         (objects, stats)
+    }
+    /// The objects of boxes another detector found in `frame` (self-training's pseudo-labels):
+    /// each box takes the frame's non-ground points inside it (within `prior.margin_m`; a point
+    /// inside several goes to the highest-scored box), boxes with fewer than `prior.min_points`
+    /// are dropped; with `prior.refit` each object's box is discovery's L-shape fit of its
+    /// points where that fit passes the dimension filter (the detector says what is a vehicle,
+    /// the points where its faces are), else the detector's; with `prior.fuse_score` each
+    /// object's score is the geometric mean of the detector's and discovery's score of its
+    /// points and box ([`score`]: point count, size, BEV fill, sensors), so a box the points
+    /// do not bear out ranks below one they do. Updates the ground model as [`Self::process`] does; the window is not used,
+    /// so every object is of this frame alone (`num_frames` 1).
+    pub fn objects_in_boxes(
+        &mut self,
+        frame: &SyncFrame,
+        boxes: &[BoxPrior],
+        prior: &PriorParams,
+    ) -> Vec<DiscoveredObject> {
+        let (xyz, sensor, time_s) = self.roi_points(frame);
+        self.ground.update(&xyz);
+        let ground = frame_ground(&self.ground, &self.params.ground, &xyz);
+        let (kept, _) = non_ground_points(
+            &ground,
+            self.params.max_object_height_m,
+            frame.stamp_ns,
+            (&xyz, &sensor, &time_s),
+        );
+        let mut objects =
+            prior::objects_of_boxes(boxes, prior, &kept.xyz, &kept.sensor, &kept.time_s);
+        for o in &mut objects {
+            if prior.refit
+                && let Some(b) = self.refit(&ground, &o.points)
+            {
+                o.fitted = b;
+            }
+            if prior.fuse_score {
+                let evidence = score(&ScoreInputs {
+                    fitted: &o.fitted,
+                    points: &o.points,
+                    num_sensors: o.num_sensors,
+                    site_sensors: self.num_sensors,
+                    num_frames: 1,
+                    window_frames: 1,
+                });
+                o.score = (o.score * evidence).sqrt();
+            }
+        }
+        objects
+    }
+
+    /// Discovery's own box of a detector box's points: the L-shape fit over the local ground,
+    /// when it succeeds and passes the dimension filter (else `None`: the detector's box stays).
+    fn refit(&self, ground: &GroundModel, points: &[[f32; 3]]) -> Option<FittedBox> {
+        let n = points.len();
+        let (sx, sy) = points.iter().fold((0.0, 0.0), |(x, y), p| {
+            (x + f64::from(p[0]), y + f64::from(p[1]))
+        });
+        let g = ground
+            .height_at((sx / n as f64) as f32, (sy / n as f64) as f32)
+            .map(f64::from);
+        let idx: Vec<u32> = (0..n as u32).collect();
+        let b = fit_l_shape(points, &idx, g, &self.params.lshape).ok()?;
+        self.params.filter.check(&b, n).is_ok().then_some(b)
     }
 }
 

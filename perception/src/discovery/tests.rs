@@ -303,3 +303,104 @@ fn a_cab_clustered_apart_from_its_chassis_is_rejoined_with_it() {
     assert!((lengths[0] - 5.3).abs() < 0.4, "tractor {lengths:?}");
     assert!((lengths[1] - 13.6).abs() < 0.4, "trailer {lengths:?}");
 }
+
+#[test]
+fn box_priors_take_the_non_ground_points_inside_them() {
+    let cars = [
+        (10.0, 5.0, 4.6, 1.9, 1.5, 0.4),
+        (-15.0, -8.0, 4.4, 1.8, 1.6, -1.2),
+    ];
+    let mut rng = SEED;
+    let pts = scene(&cars, &mut rng);
+    let mut d = Discoverer::new(DiscoveryParams::default(), 1).unwrap();
+    let prior = |x: f64, y: f64, l: f64, w: f64, yaw: f64, score: f64| BoxPrior {
+        centre: [x, y, -0.3 + 0.8],
+        length_m: l,
+        width_m: w,
+        height_m: 1.6,
+        yaw,
+        score,
+    };
+    let boxes = [
+        // The first car, its box given across (width > length) and reversed: it comes out as
+        // a fitted box (length >= width, heading modulo pi).
+        prior(
+            10.1,
+            4.9,
+            1.9,
+            4.6,
+            0.4 + std::f64::consts::FRAC_PI_2 + std::f64::consts::PI,
+            0.9,
+        ),
+        prior(-15.0, -8.0, 4.4, 1.8, -1.2, 0.6),
+        // Empty road: no points above the ground, dropped.
+        prior(0.0, 20.0, 4.5, 1.8, 0.0, 0.95),
+        // Not a box.
+        prior(f64::NAN, 0.0, 4.5, 1.8, 0.0, 0.5),
+    ];
+    let gather = PriorParams {
+        refit: false,
+        fuse_score: false,
+        ..PriorParams::default()
+    };
+    let objs = d.objects_in_boxes(&frame(1, pts.clone()), &boxes, &gather);
+    assert_eq!(objs.len(), 2, "{objs:#?}");
+    assert!(objs[0].score > objs[1].score);
+    for (o, &(bx, by, l, w, _, yaw)) in objs.iter().zip(&cars) {
+        let f = &o.fitted;
+        assert!((f.centre[0] - f64::from(bx)).abs() < 0.2, "{f:?}");
+        assert!((f.length_m - f64::from(l)).abs() < 1e-6, "{f:?}");
+        assert!((f.width_m - f64::from(w)).abs() < 1e-6, "{f:?}");
+        assert!((f.yaw - f64::from(yaw)).abs() < 1e-6, "{f:?}");
+        assert_eq!(o.num_frames, 1);
+        assert_eq!(o.sources, vec![(0, 0, o.num_points)]);
+        assert_eq!(o.points.len(), o.num_points as usize);
+        // Every body point of the car (the scene's roof and sides), none of the ground.
+        let (s, c) = (yaw.sin(), yaw.cos());
+        let body = pts
+            .iter()
+            .filter(|p| {
+                let (dx, dy) = (p[0] - bx, p[1] - by);
+                (dx * c + dy * s).abs() <= l / 2.0 + 0.01
+                    && (-dx * s + dy * c).abs() <= w / 2.0 + 0.01
+                    && p[2] > -0.3 + 0.3
+            })
+            .count();
+        assert_eq!(o.num_points as usize, body, "{:?}", o.fitted);
+        assert!(o.points.iter().all(|p| p[2] > -0.1), "ground point kept");
+    }
+    // Two overlapping boxes on one car: a point is claimed once, by the higher-scored box
+    // first (the other keeps only the few points beyond it).
+    let twice = [
+        prior(10.0, 5.0, 4.6, 1.9, 0.4, 0.5),
+        prior(10.3, 5.1, 4.6, 1.9, 0.4, 0.8),
+    ];
+    let both = d.objects_in_boxes(&frame(2, pts.clone()), &twice, &gather);
+    assert!((both[0].score - 0.8).abs() < 1e-12, "{:?}", both[0].fitted);
+    let claimed: u32 = both.iter().map(|o| o.num_points).sum();
+    assert_eq!(claimed, objs[0].num_points);
+    assert!(both.len() < 2 || both[1].num_points * 10 < both[0].num_points);
+
+    // Refitted: a loose detector box (too big, 0.3 m off, turned) comes out as the car's own
+    // L-shape box; a box whose points fit no vehicle keeps the detector's.
+    let loose = [prior(10.3, 5.2, 5.4, 2.3, 0.5, 0.9)];
+    let objs = d.objects_in_boxes(&frame(3, pts.clone()), &loose, &PriorParams::default());
+    let f = &objs[0].fitted;
+    assert!(
+        (f.length_m - 4.6).abs() < 0.2 && (f.width_m - 1.9).abs() < 0.2,
+        "{f:?}"
+    );
+    assert!(
+        (f.centre[0] - 10.0).abs() < 0.15 && (f.centre[1] - 5.0).abs() < 0.15,
+        "{f:?}"
+    );
+    assert!((f.yaw - 0.4).abs() < 0.05, "{f:?}");
+    let car_score = objs[0].score;
+    let sliver = [prior(10.0, 5.0, 0.6, 0.6, 0.4, 0.9)];
+    let objs = d.objects_in_boxes(&frame(4, pts), &sliver, &PriorParams::default());
+    assert_eq!(objs[0].fitted.length_m, 0.6, "{:?}", objs[0].fitted);
+    // Fused scores: the same detector score, but a sliver no vehicle is that small ranks far
+    // below the whole car, which the points bear out.
+    assert!(car_score > 0.85, "{car_score}");
+    assert!(objs[0].score < 0.5 * car_score, "{}", objs[0].score);
+}

@@ -55,6 +55,20 @@ pub struct NetArgs {
     pub out_stride: usize,
 }
 
+impl Default for NetArgs {
+    /// The defaults of the command line.
+    fn default() -> Self {
+        let (grid, model) = (GridSpec::default(), ModelConfig::default());
+        Self {
+            range_m: grid.range_m,
+            cell_m: grid.cell_m,
+            past_frames: grid.past_frames,
+            width: model.width,
+            out_stride: model.out_stride,
+        }
+    }
+}
+
 impl NetArgs {
     /// The validated grid and network.
     pub fn resolve(&self) -> anyhow::Result<(GridSpec, ModelConfig)> {

@@ -287,7 +287,7 @@ impl After {
 
 /// Learns the ground model from the bag's first `frames` synchronized frames (a pass of its own,
 /// before labeling from the start).
-fn warm_up_ground(
+pub(crate) fn warm_up_ground(
     src: &mut BagSource,
     core: &mut DiscoveryCore,
     frames: usize,
@@ -383,7 +383,7 @@ fn check_writable(dir: &Path, outputs: &[&str]) -> anyhow::Result<()> {
 }
 
 /// Writes `text` to `path` atomically (a temporary file beside it, then a rename).
-fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
+pub(crate) fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
     rsu_perception::export::write_atomic(path, text.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
 }

@@ -1,14 +1,17 @@
 //! One module per subcommand.
 
+pub mod chart;
 pub mod demo;
 pub mod detector;
 pub mod eval;
+pub mod fine_tune;
 pub mod import;
 pub mod infer;
 pub mod inspect;
 pub mod label;
 pub mod play;
 pub mod render;
+pub mod self_train;
 pub mod simulate;
 pub mod topics;
 pub mod train;

@@ -11,10 +11,14 @@ use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use rsu_detector::{BevEncoder, Manifest, Sample, TrainBox, TrainConfig, TrainedOn, cpu, load};
-use rsu_perception::labels::{DetectionFile, VEHICLE};
-use rsu_perception::render::{Canvas, Rgb};
+use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 
+use super::chart::{Series, YAxis, line_chart};
 use super::detector::{NetArgs, for_each_frame};
+
+/// Labels scored lower are not trained on, by default: the default method scores short
+/// tracklets down to this side of 0.1.
+pub const DEFAULT_MIN_SCORE: f64 = 0.1;
 
 /// `rsu train` arguments.
 #[derive(Debug, clap::Args)]
@@ -39,7 +43,7 @@ pub struct Args {
     pub learning_rate: f64,
     /// Labels with a lower score are not trained on (the default method scores short tracklets
     /// down to this side of 0.1).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = DEFAULT_MIN_SCORE)]
     pub min_score: f64,
     /// Fraction of each bag's frames (its last ones) held out for the validation loss.
     #[arg(long, default_value_t = 0.1)]
@@ -50,12 +54,29 @@ pub struct Args {
     /// Seed of the shuffles and flips.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// The grid and network (ignored when resuming: the checkpoint's are used).
+    /// Start from this checkpoint's weights (its grid and network; a fresh optimizer and
+    /// schedule) instead of random ones: a warm-started self-training round, fine-tuning.
+    /// Ignored when --out already holds a checkpoint (that one is resumed).
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// The grid and network (ignored when resuming or with --init: the checkpoint's are used).
     #[command(flatten)]
     pub net: NetArgs,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Whether a label is trained on: a vehicle scored `min_score` or more, or a ground-truth box
+/// (nuScenes GT carries score -1; manual labels for fine-tuning) with points in it, as the
+/// evaluation counts GT only where the sensors saw something.
+fn trainable(b: &DetectionBox, min_score: f64) -> bool {
+    b.detection_name == VEHICLE
+        && if b.detection_score < 0.0 {
+            b.num_pts != Some(0)
+        } else {
+            b.detection_score >= min_score
+        }
 }
 
 /// The samples of one bag: (training, held out, frames without labels).
@@ -82,7 +103,7 @@ fn load_bag(
                     features,
                     boxes: boxes
                         .iter()
-                        .filter(|b| b.detection_name == VEHICLE && b.detection_score >= min_score)
+                        .filter(|b| trainable(b, min_score))
                         .map(TrainBox::from_detection)
                         .collect(),
                 }),
@@ -109,7 +130,7 @@ fn load_bag(
 }
 
 /// Runs `rsu train`.
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args) -> anyhow::Result<Manifest> {
     if args.bags.len() != args.labels.len() {
         bail!(
             "--bags has {} entries but --labels {}: give one labels file per bag",
@@ -161,7 +182,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         m.epochs_planned = args.epochs.max(m.epochs_done);
         (net, m)
     } else {
-        let (grid, model) = args.net.resolve()?;
+        let (net, grid, model) = match &args.init {
+            Some(init) => {
+                let (net, m) =
+                    load(init, &device).with_context(|| format!("--init {}", init.display()))?;
+                (net, m.grid, m.model)
+            }
+            None => {
+                let (grid, model) = args.net.resolve()?;
+                (rsu_detector::Net::new(&model, &device), grid, model)
+            }
+        };
         let m = Manifest {
             format: rsu_detector::FORMAT.into(),
             grid,
@@ -179,8 +210,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             trained_on: Vec::new(),
             history: Vec::new(),
             calibration: None,
+            initialized_from: args.init.as_ref().map(|p| p.display().to_string()),
         };
-        (rsu_detector::Net::new(&model, &device), m)
+        (net, m)
     };
 
     let t = Instant::now();
@@ -272,88 +304,62 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.display()
         );
     }
-    Ok(())
+    Ok(manifest)
 }
 
 /// The training and validation loss per epoch as a PNG (log scale).
 fn render_curves(m: &Manifest, path: &Path) -> anyhow::Result<()> {
-    const W: u32 = 640;
-    const H: u32 = 360;
-    const MARGIN: f64 = 40.0;
-    const TRAIN: Rgb = [70, 140, 255];
-    const VAL: Rgb = [255, 150, 40];
-    let mut c = Canvas::new(W, H, [255, 255, 255]);
-    let values: Vec<f64> = m
-        .history
-        .iter()
-        .flat_map(|h| std::iter::once(h.train_loss).chain(h.val_loss))
-        .filter(|v| v.is_finite() && *v > 0.0)
-        .collect();
-    if values.is_empty() {
-        return Ok(());
+    let epoch = |h: &rsu_detector::EpochRecord| h.epoch as f64;
+    let series = [
+        Series {
+            name: "train".into(),
+            colour: [70, 140, 255],
+            points: m.history.iter().map(|h| (epoch(h), h.train_loss)).collect(),
+        },
+        Series {
+            name: "val".into(),
+            colour: [255, 150, 40],
+            points: m
+                .history
+                .iter()
+                .filter_map(|h| h.val_loss.map(|v| (epoch(h), v)))
+                .collect(),
+        },
+    ];
+    line_chart(
+        path,
+        "loss per epoch",
+        &format!("epochs 1..{}", m.history.len()),
+        (1.0, m.history.len().max(2) as f64),
+        YAxis::Log,
+        &series,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trains_on_scored_labels_and_on_ground_truth_the_sensors_saw() {
+        let b = |name: &str, score: f64, num_pts: Option<u32>| DetectionBox {
+            sample_token: "1".into(),
+            translation: [0.0; 3],
+            size: [1.8, 4.5, 1.5],
+            rotation: [1.0, 0.0, 0.0, 0.0],
+            velocity: [0.0; 2],
+            detection_name: name.into(),
+            detection_score: score,
+            attribute_name: String::new(),
+            track_id: None,
+            num_pts,
+        };
+        assert!(trainable(&b(VEHICLE, 0.5, None), 0.1));
+        assert!(!trainable(&b(VEHICLE, 0.05, None), 0.1));
+        assert!(!trainable(&b("pedestrian", 0.9, None), 0.1));
+        // Ground truth (score -1): kept unless it is known to hold no point.
+        assert!(trainable(&b(VEHICLE, -1.0, Some(12)), 0.1));
+        assert!(trainable(&b(VEHICLE, -1.0, None), 0.1));
+        assert!(!trainable(&b(VEHICLE, -1.0, Some(0)), 0.1));
     }
-    let lo = values.iter().copied().fold(f64::INFINITY, f64::min).ln();
-    let hi = values
-        .iter()
-        .copied()
-        .fold(f64::NEG_INFINITY, f64::max)
-        .ln();
-    let span = (hi - lo).max(1e-6);
-    let n = m.history.len().max(2) - 1;
-    let px = |i: usize, v: f64| {
-        (
-            MARGIN + (f64::from(W) - 2.0 * MARGIN) * i as f64 / n as f64,
-            f64::from(H) - MARGIN - (f64::from(H) - 2.0 * MARGIN) * (v.ln() - lo) / span,
-        )
-    };
-    let axis: Rgb = [0, 0, 0];
-    c.line(
-        (MARGIN, f64::from(H) - MARGIN),
-        (f64::from(W) - MARGIN, f64::from(H) - MARGIN),
-        1,
-        axis,
-    );
-    c.line((MARGIN, MARGIN), (MARGIN, f64::from(H) - MARGIN), 1, axis);
-    for (series, colour) in [(0, TRAIN), (1, VAL)] {
-        let pts: Vec<(f64, f64)> = m
-            .history
-            .iter()
-            .enumerate()
-            .filter_map(|(i, h)| {
-                let v = if series == 0 {
-                    Some(h.train_loss)
-                } else {
-                    h.val_loss
-                };
-                v.filter(|v| *v > 0.0).map(|v| px(i, v))
-            })
-            .collect();
-        for w in pts.windows(2) {
-            c.line(w[0], w[1], 2, colour);
-        }
-        for p in &pts {
-            c.circle(*p, 3.0, colour);
-        }
-    }
-    c.text(
-        MARGIN as i64,
-        10,
-        "loss per epoch (log): train blue, val orange",
-        2,
-        axis,
-    );
-    c.text(
-        MARGIN as i64,
-        i64::from(H) - 25,
-        &format!(
-            "epochs 1..{}  loss {:.3}..{:.3}",
-            m.history.len(),
-            lo.exp(),
-            hi.exp()
-        ),
-        2,
-        axis,
-    );
-    c.write_png(path)
-        .with_context(|| format!("writing {}", path.display()))
 }
