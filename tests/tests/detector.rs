@@ -156,6 +156,124 @@ fn detector_trained_on_discovered_labels_finds_vehicles_in_a_held_out_recording(
     );
 
     self_train_from(&bins, dir.path(), &train_sim, &held_out, &ckpt, &keys(&gt));
+    fine_tune_from(&bins, dir.path(), &train_sim, &held_out);
+}
+
+/// `rsu fine-tune` from the last self-training round on 10 ground-truth frames: the least
+/// confident frames, spread over the recording, alone and mixed with the other frames'
+/// pseudo-labels; the fine-tuned detector still finds the held-out vehicles.
+fn fine_tune_from(bins: &Path, dir: &Path, train_sim: &Path, held_out: &Path) {
+    let last = dir.join("self_train/round-2");
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{p:?}: {e}")))
+            .unwrap_or_else(|e| panic!("{p:?}: {e}"))
+    };
+    for mixed in [None, Some("2")] {
+        let out = dir.join(if mixed.is_some() {
+            "ft_mixed"
+        } else {
+            "ft_plain"
+        });
+        let mut args = vec![
+            "fine-tune".to_owned(),
+            "--checkpoint".into(),
+            last.join("checkpoint").display().to_string(),
+            "--bags".into(),
+            train_sim.join("bag").display().to_string(),
+            "--manual".into(),
+            train_sim.join("gt.json").display().to_string(),
+            "--labels".into(),
+            last.join("labels/0.json").display().to_string(),
+            "--frames".into(),
+            "10".into(),
+            "--epochs".into(),
+            "3".into(),
+            "--out".into(),
+            out.display().to_string(),
+            "--quiet".into(),
+        ];
+        if let Some(m) = mixed {
+            args.extend(["--mixed".into(), m.into()]);
+        }
+        rsu(bins, &args.iter().map(String::as_str).collect::<Vec<_>>());
+        let sel = read(&out.join("selection.json"));
+        let chosen = sel["chosen"].as_array().expect("chosen");
+        assert_eq!(chosen.len(), 10);
+        let frames: Vec<u64> = chosen
+            .iter()
+            .map(|c| c["frame"].as_u64().expect("frame"))
+            .collect();
+        // 120 frames, 10 chosen: at least 6 apart (half the even spacing).
+        assert!(frames.windows(2).all(|w| w[1] >= w[0] + 6), "{frames:?}");
+        let manual = read(&out.join("manual/0.json"));
+        let tokens: Vec<&str> = chosen
+            .iter()
+            .map(|c| c["sample_token"].as_str().expect("token"))
+            .collect();
+        let manual_tokens: Vec<&str> = manual["results"]
+            .as_object()
+            .expect("results")
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(
+            manual_tokens, tokens,
+            "the manual labels of the chosen frames only"
+        );
+        let m = manifest(&out.join("checkpoint"));
+        assert_eq!(
+            m["initialized_from"],
+            last.join("checkpoint").display().to_string()
+        );
+        let trained_frames: u64 = m["trained_on"]
+            .as_array()
+            .expect("trained_on")
+            .iter()
+            .map(|t| t["train_frames"].as_u64().expect("train_frames"))
+            .sum();
+        if mixed.is_some() {
+            let pseudo = read(&out.join("pseudo/0.json"));
+            let n = pseudo["results"].as_object().expect("results").len() as u64;
+            assert!(tokens.iter().all(|t| pseudo["results"].get(*t).is_none()));
+            assert_eq!(
+                trained_frames,
+                2 * 10 + n,
+                "the chosen frames twice, the rest once"
+            );
+        } else {
+            assert_eq!(trained_frames, 10);
+        }
+        let pred = out.join("infer");
+        rsu(
+            bins,
+            &[
+                "infer",
+                "--bag",
+                &held_out.join("bag").display().to_string(),
+                "--checkpoint",
+                &out.join("checkpoint").display().to_string(),
+                "--out",
+                &pred.display().to_string(),
+                "--quiet",
+            ],
+        );
+        let eval = json_output(Command::new(bins.join("rsu")).args([
+            "eval",
+            "--gt",
+            &held_out.join("gt.json").display().to_string(),
+            "--pred",
+            &pred.join("labels.json").display().to_string(),
+            "--range-m",
+            EVAL_RANGE_M,
+            "--json",
+        ]));
+        let map = eval["mAP"].as_f64().expect("mAP");
+        eprintln!(
+            "fine-tuned (mixed {mixed:?}): held-out mAP {map:.3} NDS {:.3}",
+            eval["NDS"]
+        );
+        assert!(map >= MIN_HELD_OUT_MAP, "fine-tuned held-out mAP {map}");
+    }
 }
 
 /// `rsu self-train` with `ckpt` as round 1 and one more round warm-started from it: pseudo-labels
@@ -171,8 +289,11 @@ fn self_train_from(
 ) {
     let out = dir.join("self_train");
     let train_gt = train_sim.join("gt.json");
+    let out_arg = out.display().to_string();
     let args = [
         "self-train",
+        "--out",
+        &out_arg,
         "--bags",
         &train_sim.join("bag").display().to_string(),
         "--labels",
@@ -233,7 +354,7 @@ fn self_train_from(
             boxes.len()
         );
         assert!(
-            boxes.iter().all(|b| b["track_id"].is_u64()),
+            boxes.iter().all(|b| b["track_id"].is_string()),
             "refined through the tracker"
         );
         assert_eq!(labels["meta"]["round"], r);
