@@ -51,12 +51,16 @@ pub struct Candidate {
 
 /// The `n` most uncertain candidates, no two of one recording closer than `min_gap` frames
 /// (when fewer qualify, the gap is halved until `n` are found or every candidate is taken).
-/// Ties go to the earlier recording and frame. Returned in recording and frame order.
+/// Equally uncertain frames (typically the many a confident detector scores 0) are taken in a
+/// low-discrepancy order over the recordings and their frames ([`spread_key`]), so they come
+/// spread over every recording rather than from the first one's start. Returned in recording
+/// and frame order.
 pub fn least_confident(candidates: &[Candidate], n: usize, min_gap: usize) -> Vec<Candidate> {
     let mut order: Vec<&Candidate> = candidates.iter().collect();
     order.sort_by(|a, b| {
         b.uncertainty
             .total_cmp(&a.uncertainty)
+            .then(spread_key(a).total_cmp(&spread_key(b)))
             .then(a.bag.cmp(&b.bag))
             .then(a.frame.cmp(&b.frame))
     });
@@ -82,6 +86,15 @@ pub fn least_confident(candidates: &[Candidate], n: usize, min_gap: usize) -> Ve
     }
     picked.sort_by_key(|c| (c.bag, c.frame));
     picked
+}
+
+/// A tie-break that visits frames in a golden-ratio (Weyl) sequence: consecutive keys are far
+/// apart, so taking ties in key order covers every recording evenly.
+fn spread_key(c: &Candidate) -> f64 {
+    const GOLDEN: f64 = 0.618_033_988_749_894_9;
+    // Recordings interleaved by a large odd stride, so bag 1's frame 0 is not next to bag 0's.
+    let k = (c.bag as f64) * 7919.0 + c.frame as f64;
+    (k * GOLDEN).fract()
 }
 
 #[cfg(test)]
@@ -144,9 +157,34 @@ mod tests {
         }));
         let picked = least_confident(&c, 3, 10);
         let at: Vec<(usize, usize)> = picked.iter().map(|p| (p.bag, p.frame)).collect();
-        // Frame 10 of the run, then bag 1's peak, then the most uncertain frame 10 away from
-        // 10 (frame 49's drift is the largest of the rest in bag 0).
-        assert_eq!(at, vec![(0, 10), (0, 49), (1, 30)]);
+        // One frame of the run (ties: any of 10..=14), bag 1's peak, then the most uncertain
+        // frame 10 or more away from the first (frame 49's drift is the largest of the rest).
+        assert_eq!(at.len(), 3);
+        assert!(at[0].0 == 0 && (10..=14).contains(&at[0].1), "{at:?}");
+        assert_eq!(at[1..], [(0, 49), (1, 30)]);
+        // Ties (no uncertainty anywhere) are spread over both recordings and their whole length.
+        let flat: Vec<Candidate> = (0..2)
+            .flat_map(|bag| {
+                (0..100).map(move |frame| Candidate {
+                    bag,
+                    frame,
+                    uncertainty: 0.0,
+                })
+            })
+            .collect();
+        let picked = least_confident(&flat, 10, 5);
+        for bag in 0..2 {
+            let frames: Vec<usize> = picked
+                .iter()
+                .filter(|p| p.bag == bag)
+                .map(|p| p.frame)
+                .collect();
+            assert!((3..=7).contains(&frames.len()), "{picked:?}");
+            assert!(
+                frames[0] < 30 && *frames.last().unwrap_or(&0) > 70,
+                "{frames:?}"
+            );
+        }
         // Asking for more than the gap allows halves it until enough are found.
         assert_eq!(least_confident(&c, 100, 10).len(), 100);
         assert_eq!(least_confident(&c, 500, 10).len(), 100);
