@@ -486,19 +486,26 @@ fn write_table(out: &Path, rounds: &[Round]) -> anyhow::Result<()> {
             .filter_map(|r| pick(r).map(|v| (r.round as f64, v)))
             .collect(),
     };
+    let all = [
+        series("detector mAP", [70, 140, 255], |r| {
+            r.detector.map(|s| s.map)
+        }),
+        series("detector NDS", [20, 60, 160], |r| r.detector.map(|s| s.nds)),
+        series("labels mAP", [255, 150, 40], |r| r.labels.map(|s| s.map)),
+        series("labels NDS", [180, 80, 0], |r| r.labels.map(|s| s.nds)),
+    ];
+    // The axis from the lowest figure's tenth down, to 1: rounds differ by points, not tens.
+    let lowest = all
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| p.1))
+        .fold(1.0_f64, f64::min);
+    let lo = ((lowest - 0.02) * 10.0).floor().clamp(0.0, 9.0) / 10.0;
     line_chart(
         &out.join("rounds.png"),
         "self-training rounds",
         &format!("rounds 0..{}", rounds.len() - 1),
         (0.0, (rounds.len() - 1).max(1) as f64),
-        YAxis::Linear(0.0, 1.0),
-        &[
-            series("detector mAP", [70, 140, 255], |r| {
-                r.detector.map(|s| s.map)
-            }),
-            series("detector NDS", [20, 60, 160], |r| r.detector.map(|s| s.nds)),
-            series("labels mAP", [255, 150, 40], |r| r.labels.map(|s| s.map)),
-            series("labels NDS", [180, 80, 0], |r| r.labels.map(|s| s.nds)),
-        ],
+        YAxis::Linear(lo, 1.0),
+        &all,
     )
 }
