@@ -51,7 +51,7 @@ pub struct Args {
     /// No random flips and axis swaps of the grid.
     #[arg(long)]
     pub no_augment: bool,
-    /// Seed of the shuffles and flips.
+    /// Seed of the initial weights, the shuffles and the flips.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Start from this checkpoint's weights (its grid and network; a fresh optimizer and
@@ -190,6 +190,9 @@ pub fn run(args: Args) -> anyhow::Result<Manifest> {
             }
             None => {
                 let (grid, model) = args.net.resolve()?;
+                // --seed covers the initial weights too (burn draws them from the backend's RNG,
+                // unseeded otherwise: two identical runs started from different weights).
+                device.seed(args.seed);
                 (rsu_detector::Net::new(&model, &device), grid, model)
             }
         };
