@@ -17,8 +17,9 @@ const RANGE_M: &str = "25.6";
 const EVAL_RANGE_M: &str = "24";
 /// The held-out mAP the test asks for. A net that has learned nothing scores 0 (its heatmap
 /// stays at the 0.1 prior everywhere: no peak reaches a box); with the steps below it measured
-/// 0.57 here (seed 0; 0.75-0.83 before the seed covered the initial weights). 0.3 leaves room for other CPUs' float rounding while still failing a detector
-/// that finds fewer than about a third of the vehicles where they are.
+/// 0.57 here (seed 0; 0.75-0.83 before the seed covered the initial weights). 0.3 leaves room
+/// for other CPUs' float rounding while still failing a detector that finds fewer than about a
+/// third of the vehicles where they are.
 const MIN_HELD_OUT_MAP: f64 = 0.3;
 
 /// The pseudo-labels' mAP on the training recording the test asks for, each round: the tiny
