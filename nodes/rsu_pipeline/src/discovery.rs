@@ -15,7 +15,8 @@ use nalgebra::Isometry3;
 use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::discovery::{
-    BoxPrior, Discoverer, DiscoveryParams, FrameStats, PriorParams, SensorCloud, SyncFrame,
+    BoxPrior, DiscoveredObject, Discoverer, DiscoveryParams, FrameStats, PriorParams, SensorCloud,
+    SyncFrame,
 };
 use rsu_perception::ground::{GroundModel, GroundParamsError};
 use rsu_perception::sync::{ApproxSync, Group, SyncStats};
@@ -298,6 +299,15 @@ impl DiscoveryCore {
         if let Some(kind) = stats.clustering_error {
             *self.clustering_errors.entry(kind).or_default() += 1;
         }
+        self.discovered(frame, objects, stats)
+    }
+    /// The frame with its objects as the message the next cores take.
+    fn discovered(
+        &self,
+        frame: SyncFrame,
+        objects: Vec<DiscoveredObject>,
+        stats: FrameStats,
+    ) -> DiscoveredFrame {
         let objects = ObjectFrame {
             stamp_ns: frame.stamp_ns,
             objects,
@@ -308,6 +318,7 @@ impl DiscoveryCore {
             frame,
         }
     }
+
     /// The objects of boxes another detector found in one synchronized frame (self-training's
     /// pseudo-labels, the detector node): each box with the frame's non-ground points inside it
     /// ([`Discoverer::objects_in_boxes`]), as the message the tracker and recorder cores take.
@@ -323,15 +334,7 @@ impl DiscoveryCore {
             objects: objects.len() as u32,
             ..FrameStats::default()
         };
-        let objects = ObjectFrame {
-            stamp_ns: frame.stamp_ns,
-            objects,
-        };
-        DiscoveredFrame {
-            msg: to_discovered_msg(&objects, &self.site_frame, &self.sensor_names),
-            stats,
-            frame,
-        }
+        self.discovered(frame, objects, stats)
     }
 }
 
