@@ -7,6 +7,13 @@
 /**:
   ros__parameters:
     detections_topic: /rsu/detections  # Output topic of the same boxes as vision_msgs/Detection3DArray, absolute
+    detector:  # The detector of `source: detector` (unused otherwise)
+      box_margin_m: 0.3  # A non-ground point belongs to a box within this of it, metres
+      checkpoint: ""  # Checkpoint directory (rsu train --out, a self-training round's checkpoint/); needed with source: detector
+      fuse_score: true  # Score each object by the geometric mean of the detector's and discovery's score of it
+      min_points: 5  # Boxes with fewer points are dropped
+      refit: true  # Replace a box by discovery's L-shape fit of its points where that fit passes the dimension filter
+      score_threshold: 0.3  # Boxes scored lower are dropped (calibrated score where the checkpoint has one)
     discovered_topic: /rsu/discovered  # Output topic of the discovered objects (rsu_msgs/DiscoveredObjectArray), absolute
     discovery:  # The discovery stages
       articulation:  # Cutting tractor-trailers into their rigid parts
@@ -68,6 +75,7 @@
     max_frame_age_ms: 1000.0  # A waiting frame older than the newest by more than this is dropped (counted), ms; 0: never
     max_sync_gap_ms: 50.0  # Largest stamp difference between the sensors of one synchronized frame, milliseconds, i...
     queue_depth_frames: 8  # Frames waiting for discovery at most; when full the oldest is dropped (counted)
+    source: discovery  # discovery (clustering; no training) or detector (a checkpoint's boxes with their points)
     sensor_qos: best_effort  # best_effort (any LiDAR driver) or reliable (a replay that must not lose a cloud)
     sensor_topics: ["/ouster/points"]  # Sensor topics (sensor_msgs/PointCloud2), absolute names; one synchronized frame holds o...
     sensors_end_topic: /rsu/play/end  # Topic of the input's end (rsu_msgs/StreamEnd, latched), absolute

@@ -2,12 +2,18 @@
 //! `rsu train` trains a small detector on those labels (a tiny grid, a few hundred steps), `rsu
 //! infer` runs it on a held-out recording and `rsu eval` scores it against that recording's
 //! ground truth; a second `rsu train` resumes the checkpoint; `rsu self-train` takes that
-//! checkpoint as its first round and runs a second one on its refined pseudo-labels.
+//! checkpoint as its first round and runs a second one on its refined pseudo-labels; `rsu
+//! fine-tune` tunes it on a few ground-truth frames; `source: detector` labels a recording with
+//! it, offline and through the node suite (inside launch_scripts/netns.sh).
 
 use std::path::Path;
 use std::process::Command;
 
 use rsu_e2e::suite::{json_output, rsu, simulate, suite_bins};
+use rsu_e2e::{in_private_netns, workspace_root};
+
+/// DDS domain of the replay through the nodes (others running beside it use their own).
+const DOMAIN_ID: &str = "41";
 
 /// Epochs of the first run (the resumed run adds one).
 const EPOCHS: usize = 6;
@@ -158,6 +164,93 @@ fn detector_trained_on_discovered_labels_finds_vehicles_in_a_held_out_recording(
 
     self_train_from(&bins, dir.path(), &train_sim, &held_out, &ckpt, &keys(&gt));
     fine_tune_from(&bins, dir.path(), &train_sim, &held_out);
+    detector_source_from(&bins, dir.path(), &held_out);
+}
+
+/// `source: detector`: `rsu label` with a params file naming the last self-training round's
+/// checkpoint labels the held-out recording from the detector's boxes (tracked, refined); the
+/// node suite replaying the same bag with the same file (`rsu_discovery` running the detector
+/// live) writes exactly those labels.
+fn detector_source_from(bins: &Path, dir: &Path, held_out: &Path) {
+    let ckpt = dir.join("self_train/round-2/checkpoint");
+    // The discovery node's own section: the tracker and recorder reject keys they do not know.
+    let params = dir.join("detector_source.yaml");
+    std::fs::write(
+        &params,
+        format!(
+            "/rsu_discovery:\n  ros__parameters:\n    source: detector\n    detector:\n      checkpoint: \"{}\"\n",
+            ckpt.display()
+        ),
+    )
+    .expect("writes the params file");
+    let bag = held_out.join("bag").display().to_string();
+    let offline = dir.join("detector_source");
+    let params_arg = params.display().to_string();
+    rsu(
+        bins,
+        &[
+            "label",
+            "--bag",
+            &bag,
+            "--params-file",
+            &params_arg,
+            "--out",
+            &offline.display().to_string(),
+            "--quiet",
+        ],
+    );
+    let read = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{p:?}: {e}")))
+            .unwrap_or_else(|e| panic!("{p:?}: {e}"))
+    };
+    let labels = read(&offline.join("labels.json"));
+    assert_eq!(labels["meta"]["source"], "detector");
+    assert_eq!(labels["meta"]["checkpoint"], ckpt.display().to_string());
+    let eval = json_output(Command::new(bins.join("rsu")).args([
+        "eval",
+        "--gt",
+        &held_out.join("gt.json").display().to_string(),
+        "--pred",
+        &offline.join("labels.json").display().to_string(),
+        "--range-m",
+        EVAL_RANGE_M,
+        "--json",
+    ]));
+    let map = eval["mAP"].as_f64().expect("mAP");
+    eprintln!(
+        "source: detector, held-out labels mAP {map:.3} NDS {:.3}",
+        eval["NDS"]
+    );
+    assert!(
+        map >= MIN_PSEUDO_LABEL_MAP,
+        "source: detector labels mAP {map}"
+    );
+
+    if !in_private_netns() {
+        eprintln!(
+            "skipping the replay through the nodes: run inside launch_scripts/netns.sh (DDS)"
+        );
+        return;
+    }
+    let replayed = dir.join("detector_source_replay");
+    let status = Command::new(workspace_root().join("launch_scripts/replay.sh"))
+        .args(["--bag", &bag, "--out", &replayed.display().to_string()])
+        .args(["--rate", "1.0", "--params-file", &params_arg])
+        .env("RSU_BIN_DIR", bins)
+        .env("ROS_DOMAIN_ID", DOMAIN_ID)
+        .status()
+        .expect("runs replay.sh");
+    let log = std::fs::read_to_string(replayed.join("logs/rsu_discovery.log")).unwrap_or_default();
+    assert!(
+        status.success(),
+        "replay.sh failed; rsu_discovery's log:\n{log}"
+    );
+    assert!(log.contains("loaded the detector"), "{log}");
+    let live = read(&replayed.join("labels.json"));
+    assert_eq!(
+        live["results"], labels["results"],
+        "the nodes with source: detector write the labels of rsu label"
+    );
 }
 
 /// `rsu fine-tune` from the last self-training round on 10 ground-truth frames: the least

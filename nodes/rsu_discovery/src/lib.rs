@@ -6,11 +6,15 @@
 //! /tf_static (latched) ─────────┤  sync by header stamp ─► FrameQueue (bounded; oldest and
 //! <sensors_end_topic> StreamEnd ┘                           stale frames dropped, counted)
 //!                                                                  │ worker thread
-//!                        ground warm-up, discovery ◄───────────────┘
+//!       ground warm-up, discovery (or source: detector) ◄──────────┘
 //!   ─► /rsu/discovered (rsu_msgs/DiscoveredObjectArray), /rsu/detections (vision_msgs/Detection3DArray)
 //!   ─► <end_topic> StreamEnd once the input ended and every frame is out
 //!   ─► /diagnostics, ~/debug/processing_time_ms, ~/debug/pipeline_latency_ms (1 Hz / per frame)
 //! ```
+//!
+//! With `source: detector` the objects are a trained checkpoint's boxes (`detector.checkpoint`),
+//! each with the frame's non-ground points inside it, on the same topics: the tracker and
+//! recorder take them as they take discovery's.
 //!
 //! Pipeline logic uses header stamps only; the wall clock serves the latency figures.
 
@@ -35,7 +39,7 @@ use rsu_perception::ground::GroundModel;
 use rsu_pipeline::edge::read_site;
 use rsu_pipeline::live::{DiscoveryIntake, DiscoveryWorker, FrameQueue, IntakeFrame};
 use rsu_pipeline::outputs::detections_of_discovered;
-use rsu_pipeline::params::{DiscoveryNodeParams, SensorQos, Valid};
+use rsu_pipeline::params::{DetectorSourceParams, DiscoveryNodeParams, SensorQos, Source, Valid};
 
 /// The node's name (and its params-file section, `/rsu_discovery`).
 pub const NODE_NAME: &str = rsu_pipeline::params::DISCOVERY_NODE;
@@ -67,6 +71,8 @@ struct Outputs {
     diagnostics: Arc<DiagnosticsOutputs>,
     discovered_topic: String,
     node_name: String,
+    /// The stage the per-frame time is reported as (`discovery` or `detector`).
+    stage: &'static str,
 }
 
 /// Runs the node until SIGINT/SIGTERM.
@@ -110,6 +116,12 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
     )
     .context("discovery parameters")?
     .with_warmup_max_age_ns(max_age_ns(&p));
+    let worker = match p.source {
+        Source::Discovery => worker,
+        Source::Detector => {
+            worker.with_box_source(Box::new(load_detector(&p.detector)?), p.detector.prior())
+        }
+    };
 
     let sensor_qos = match p.sensor_qos {
         SensorQos::BestEffort => qos::sensor_input(),
@@ -142,6 +154,7 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
         diagnostics: Arc::new(DiagnosticsOutputs::new(&mut s.node)?),
         discovered_topic,
         node_name: node_name.clone(),
+        stage: p.source.name(),
     };
     let diagnostics = Arc::clone(&outputs.diagnostics);
     let stats = Arc::new(Mutex::new(NodeStats::new(node_name.clone())));
@@ -160,7 +173,7 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
             .spawn(move || work(worker, outputs, &shared, &stats))
             .context("starting the discovery thread")?
     };
-    tracing::info!(node = %node_name, sensors = ?topics, "discovering");
+    tracing::info!(node = %node_name, sensors = ?topics, source = p.source.name(), "discovering");
 
     // The receive task.
     let mut cloud_stream = futures::stream::select_all(
@@ -291,6 +304,22 @@ fn apply_runtime_params(node: &rsu_node::RosNode, applied: &mut (u32, f64), shar
 
 fn max_age_ns(p: &DiscoveryNodeParams) -> Option<i64> {
     (p.max_frame_age_ms > 0.0).then(|| (p.max_frame_age_ms * 1e6).round() as i64)
+}
+
+/// The checkpoint of `source: detector`, ready to run on every frame.
+fn load_detector(p: &DetectorSourceParams) -> anyhow::Result<rsu_detector::FrameDetector> {
+    let detector =
+        rsu_detector::FrameDetector::load(Path::new(&p.checkpoint), p.score_threshold as f32)
+            .with_context(|| format!("detector.checkpoint {}", p.checkpoint))?;
+    let m = detector.detector().manifest();
+    tracing::info!(
+        checkpoint = p.checkpoint,
+        grid_cells = m.grid.cells(),
+        calibrated = m.calibration.is_some(),
+        score_threshold = p.score_threshold,
+        "loaded the detector"
+    );
+    Ok(detector)
 }
 
 fn load_ground(path: &str) -> anyhow::Result<Option<GroundModel>> {
@@ -445,7 +474,7 @@ fn work(
             let mut st = lock(stats);
             st.add("frames_out", 1);
             st.add("objects_out", objects);
-            st.stage_ms("discovery", per_frame_ms);
+            st.stage_ms(out.stage, per_frame_ms);
             st.latency_ms(latency_ms);
         }
         if end {

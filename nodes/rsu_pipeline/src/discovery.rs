@@ -15,8 +15,8 @@ use nalgebra::Isometry3;
 use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::discovery::{
-    BoxPrior, DiscoveredObject, Discoverer, DiscoveryParams, FrameStats, PriorParams, SensorCloud,
-    SyncFrame,
+    BoxPrior, BoxSource, DiscoveredObject, Discoverer, DiscoveryParams, FrameStats, PriorParams,
+    SensorCloud, SyncFrame,
 };
 use rsu_perception::ground::{GroundModel, GroundParamsError};
 use rsu_perception::sync::{ApproxSync, Group, SyncStats};
@@ -335,6 +335,18 @@ impl DiscoveryCore {
             ..FrameStats::default()
         };
         self.discovered(frame, objects, stats)
+    }
+
+    /// The objects of one frame from a box source (the detector of `source: detector`): its
+    /// boxes of the frame through [`Self::boxes_frame`].
+    pub fn detect(
+        &mut self,
+        frame: SyncFrame,
+        source: &mut dyn BoxSource,
+        prior: &PriorParams,
+    ) -> DiscoveredFrame {
+        let boxes = source.boxes(&frame);
+        self.boxes_frame(frame, &boxes, prior)
     }
 }
 

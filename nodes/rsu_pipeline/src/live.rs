@@ -22,7 +22,7 @@ use std::collections::VecDeque;
 use nalgebra::Isometry3;
 use rsu_msgs::sensor_msgs::PointCloud2;
 use rsu_msgs::tf2_msgs::TFMessage;
-use rsu_perception::discovery::{DiscoveryParams, SyncFrame};
+use rsu_perception::discovery::{BoxSource, DiscoveryParams, PriorParams, SyncFrame};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::sim::SiteDescription;
 use rsu_perception::sync::SyncStats;
@@ -312,6 +312,7 @@ pub struct DiscoveryWorker {
     warmup: Vec<IntakeFrame>,
     warmup_max_age_ns: Option<i64>,
     warmup_skipped: u64,
+    boxes: Option<(Box<dyn BoxSource>, PriorParams)>,
 }
 
 impl DiscoveryWorker {
@@ -339,7 +340,16 @@ impl DiscoveryWorker {
             warmup: Vec::new(),
             warmup_max_age_ns: None,
             warmup_skipped: 0,
+            boxes: None,
         })
+    }
+
+    /// `source: detector`: every frame's objects are `source`'s boxes with their points
+    /// ([`DiscoveryCore::detect`]) instead of discovery's clusters. The ground warm-up is the
+    /// same (the boxes' points are the non-ground ones).
+    pub fn with_box_source(mut self, source: Box<dyn BoxSource>, prior: PriorParams) -> Self {
+        self.boxes = Some((source, prior));
+        self
     }
 
     /// Live use: of the warm-up frames, only those at most `max_age_ns` older than the last one
@@ -423,7 +433,10 @@ impl DiscoveryWorker {
             .as_mut()
             .expect("ensure_core ran before any frame is discovered");
         core.set_sensor_names(f.sensor_names);
-        core.discover(f.frame)
+        match &mut self.boxes {
+            Some((source, prior)) => core.detect(f.frame, source.as_mut(), prior),
+            None => core.discover(f.frame),
+        }
     }
 
     fn ensure_core(&mut self, site_frame: &str) -> Result<(), DiscoveryCoreError> {

@@ -10,7 +10,7 @@ pub mod file;
 
 use std::path::{Path, PathBuf};
 
-use rsu_perception::discovery::DiscoveryParams;
+use rsu_perception::discovery::{DiscoveryParams, PriorParams};
 use rsu_perception::refine::RefineParams;
 use rsu_perception::track::TrackerParams;
 use serde::de::DeserializeOwned;
@@ -45,7 +45,13 @@ pub struct DiscoveryNodeParams {
     /// Largest stamp difference between the sensors of one synchronized frame, milliseconds, in
     /// [0, 60000].
     pub max_sync_gap_ms: f64,
-    /// The discovery stages.
+    /// Where the objects come from: `discovery` (clustering, the default) or `detector` (a
+    /// trained BEV detector's boxes, each with the frame's non-ground points inside it, so the
+    /// tracker and refinement work on them as on clustered objects).
+    pub source: Source,
+    /// The detector of `source: detector` (unused otherwise).
+    pub detector: DetectorSourceParams,
+    /// The discovery stages (`source: detector` uses the ground model and the box fit only).
     pub discovery: DiscoveryParams,
     /// The static transforms topic (tf2_msgs/TFMessage, latched), absolute.
     pub tf_static_topic: String,
@@ -81,6 +87,103 @@ pub struct DiscoveryNodeParams {
     pub end_wait_ms: f64,
 }
 
+/// Where the discovery node's (and `rsu label`'s) objects come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// Discovery: ground removal, multi-scale clustering, L-shape boxes (no training needed).
+    #[default]
+    Discovery,
+    /// A checkpoint of `rsu train` / `rsu self-train` (`detector.checkpoint`).
+    Detector,
+}
+
+impl Source {
+    /// The name as params files write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Discovery => "discovery",
+            Self::Detector => "detector",
+        }
+    }
+}
+
+/// The detector of `source: detector`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DetectorSourceParams {
+    /// The checkpoint directory (`rsu train --out`, a self-training round's `checkpoint/`);
+    /// needed with `source: detector`.
+    pub checkpoint: String,
+    /// Boxes scored lower are dropped (the checkpoint's calibrated score where it has one), in
+    /// [0, 1).
+    pub score_threshold: f64,
+    /// A non-ground point belongs to a box within this of it, metres, in [0, 2].
+    pub box_margin_m: f64,
+    /// Boxes with fewer points are dropped, in [1, 10000].
+    pub min_points: u32,
+    /// Replace a box by discovery's L-shape fit of its points where that fit passes the
+    /// dimension filter.
+    pub refit: bool,
+    /// Score each object by the geometric mean of the detector's and discovery's score of it.
+    pub fuse_score: bool,
+}
+
+impl Default for DetectorSourceParams {
+    /// Self-training's pseudo-labeling (`rsu self-train --score-threshold 0.3`).
+    fn default() -> Self {
+        let p = PriorParams::default();
+        Self {
+            checkpoint: String::new(),
+            score_threshold: 0.3,
+            box_margin_m: p.margin_m,
+            min_points: p.min_points,
+            refit: p.refit,
+            fuse_score: p.fuse_score,
+        }
+    }
+}
+
+impl DetectorSourceParams {
+    /// How the boxes gather their points.
+    pub fn prior(&self) -> PriorParams {
+        PriorParams {
+            margin_m: self.box_margin_m,
+            min_points: self.min_points,
+            refit: self.refit,
+            fuse_score: self.fuse_score,
+        }
+    }
+
+    fn validate(&self, source: Source) -> Result<(), ParamError> {
+        if source == Source::Detector && self.checkpoint.is_empty() {
+            return Err(ParamError::invalid(
+                "detector.checkpoint",
+                "source: detector needs a checkpoint directory (rsu train --out)",
+            ));
+        }
+        if !(self.score_threshold.is_finite() && (0.0..1.0).contains(&self.score_threshold)) {
+            return Err(ParamError::invalid(
+                "detector.score_threshold",
+                format!(
+                    "{} is out of range: must be in [0, 1)",
+                    self.score_threshold
+                ),
+            ));
+        }
+        if !(self.box_margin_m.is_finite() && (0.0..=2.0).contains(&self.box_margin_m)) {
+            return Err(ParamError::invalid(
+                "detector.box_margin_m",
+                format!(
+                    "{} is out of range: must be in [0, 2] metres",
+                    self.box_margin_m
+                ),
+            ));
+        }
+        check_range("detector.min_points", self.min_points, 1, 10_000).map(drop)
+    }
+}
+
 /// The reliability of the sensor subscriptions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -100,6 +203,8 @@ impl Default for DiscoveryNodeParams {
             detections_topic: "/rsu/detections".into(),
             fixed_frame: String::new(),
             max_sync_gap_ms: 50.0,
+            source: Source::Discovery,
+            detector: DetectorSourceParams::default(),
             discovery: DiscoveryParams::default(),
             tf_static_topic: "/tf_static".into(),
             site_file: String::new(),
@@ -289,6 +394,7 @@ impl Validate for DiscoveryNodeParams {
                 ),
             ));
         }
+        self.detector.validate(self.source)?;
         stage(self.discovery.validate(), "discovery")?;
         Ok(Valid(self))
     }

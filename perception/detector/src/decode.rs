@@ -44,6 +44,19 @@ pub struct Detection {
 }
 
 impl Detection {
+    /// The box as a prior for discovery's point gathering (the velocity stays behind: the
+    /// tracker estimates its own).
+    pub fn prior(&self) -> rsu_perception::discovery::BoxPrior {
+        rsu_perception::discovery::BoxPrior {
+            centre: self.center_m.map(f64::from),
+            length_m: self.size_m[0].into(),
+            width_m: self.size_m[1].into(),
+            height_m: self.size_m[2].into(),
+            yaw: self.yaw_rad.into(),
+            score: self.score.into(),
+        }
+    }
+
     fn rotated(&self) -> RotatedBox {
         RotatedBox {
             center_m: self.center_m.map(f64::from),

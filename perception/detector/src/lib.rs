@@ -98,6 +98,67 @@ impl Detector {
     }
 }
 
+/// A detector run on a stream of frames: its encoder (which keeps the previous frame) and the
+/// decoding options, as the box source of a detector-sourced pipeline (`source: detector` in
+/// the discovery node and `rsu label`).
+#[derive(Debug)]
+pub struct FrameDetector {
+    detector: Detector,
+    encoder: BevEncoder,
+    options: DecodeOptions,
+    boxes: u64,
+}
+
+impl FrameDetector {
+    /// Runs `detector` on every frame given, keeping boxes scored `options.score_threshold` and
+    /// up (calibrated scores where the checkpoint has a calibration).
+    pub fn new(detector: Detector, options: DecodeOptions) -> Self {
+        Self {
+            encoder: detector.encoder(),
+            detector,
+            options,
+            boxes: 0,
+        }
+    }
+
+    /// Loads the checkpoint in `dir` (as [`Detector::load`]) to keep boxes scored
+    /// `score_threshold` and up, the other decoding options at their defaults.
+    pub fn load(dir: &std::path::Path, score_threshold: f32) -> Result<Self, CheckpointError> {
+        let options = DecodeOptions {
+            score_threshold,
+            ..DecodeOptions::default()
+        };
+        Ok(Self::new(Detector::load(dir)?, options))
+    }
+
+    /// The detector.
+    pub fn detector(&self) -> &Detector {
+        &self.detector
+    }
+
+    /// The boxes found so far, over every frame.
+    pub fn boxes_found(&self) -> u64 {
+        self.boxes
+    }
+
+    /// The detections of the next frame in stamp order.
+    pub fn detect(&mut self, frame: &rsu_perception::sync::SyncFrame) -> Vec<Detection> {
+        let features = self.encoder.encode(frame);
+        let d = self.detector.detect(&features, &self.options);
+        self.boxes += d.len() as u64;
+        d
+    }
+}
+
+impl rsu_perception::discovery::BoxSource for FrameDetector {
+    fn boxes(
+        &mut self,
+        frame: &rsu_perception::sync::SyncFrame,
+    ) -> Vec<rsu_perception::discovery::BoxPrior> {
+        self.detect(frame).iter().map(Detection::prior).collect()
+    }
+}
+
 /// The boxes of one frame with the heatmap peak as their score.
 pub(crate) fn detect_raw(
     net: &Net,

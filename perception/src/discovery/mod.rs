@@ -25,7 +25,7 @@ use std::sync::Arc;
 /// The discoverer's input types, defined in [`crate::sync`] (re-exported here for the old path).
 pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
-pub use prior::{BoxPrior, PriorParams};
+pub use prior::{BoxPrior, BoxSource, PriorParams};
 pub use score::{ScoreInputs, score};
 pub use solidity::{LowestPointMap, SolidityParams};
 

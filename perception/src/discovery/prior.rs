@@ -5,7 +5,7 @@
 use crate::boxfit::FittedBox;
 use crate::geom::angle::wrap_half_pi;
 
-use super::{DiscoveredObject, PointSource};
+use super::{DiscoveredObject, PointSource, SyncFrame};
 
 /// A box found by a detector, in the site frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,6 +23,14 @@ pub struct BoxPrior {
     /// The detector's confidence in 0..1 (the object's score, fused with the points' evidence
     /// when [`PriorParams::fuse_score`]).
     pub score: f64,
+}
+
+/// Something that finds boxes in synchronized frames (the BEV detector): the objects of a
+/// detector-sourced pipeline are its boxes with their points ([`super::Discoverer::objects_in_boxes`]).
+pub trait BoxSource: Send + std::fmt::Debug {
+    /// The boxes of one frame, site frame. Called on every frame in stamp order (a source may
+    /// keep state from one frame to the next, as the detector's two-frame features do).
+    fn boxes(&mut self, frame: &SyncFrame) -> Vec<BoxPrior>;
 }
 
 /// How box priors gather their points.

@@ -25,15 +25,16 @@ use std::time::Instant;
 
 use anyhow::{Context as _, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
-use rsu_perception::discovery::SyncFrame;
+use rsu_detector::FrameDetector;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
+use rsu_perception::discovery::{PriorParams, SyncFrame};
 use rsu_perception::export::frames::{self, Layout};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
 use rsu_perception::render::{BevBox, BevScene, BevView, PointColouring, render_bev};
 use rsu_perception::stats::quantile_nearest_rank;
 use rsu_pipeline::convert::{boxes_of_discovered, boxes_of_tracked, from_discovered_msg};
-use rsu_pipeline::params::LabelParams;
+use rsu_pipeline::params::{LabelParams, Source};
 use rsu_pipeline::{
     BagSource, BagSourceOptions, DiscoveredFrame, DiscoveryCore, Flow, LabelSet, RecorderCore,
     Stage, TrackerCore, for_each_frame,
@@ -70,7 +71,8 @@ pub struct Args {
     /// method, the tracker's the `online` and `tracked` methods. The topic keys are not read (the
     /// bag's topics, or --topics, are the sensors). A misspelled key or an out-of-range value
     /// stops the run with an error naming the key. Without files: the files' defaults, the same
-    /// values as config/.
+    /// values as config/. `source: detector` (with `detector.checkpoint`) labels a trained
+    /// detector's boxes, each with its points, through the same tracking and refinement.
     #[arg(long = "params-file", value_name = "FILE")]
     pub params_file: Vec<PathBuf>,
     /// Align the earlier frames of a multi-frame window onto the current one by scene flow
@@ -519,6 +521,48 @@ struct Resolved {
     fixed_frame: Option<String>,
 }
 
+/// The detector of `source: detector` (none for `source: discovery`) with how its boxes gather
+/// their points.
+fn detector_source(
+    p: &LabelParams,
+    method: Method,
+) -> anyhow::Result<Option<(FrameDetector, PriorParams)>> {
+    let d = &p.discovery;
+    if d.source == Source::Discovery {
+        return Ok(None);
+    }
+    if method.traversals().is_some() {
+        bail!(
+            "--method {} clusters with MODEST's traversals; source: detector takes the detector's \
+             boxes instead (use refined, online or tracked)",
+            method.name()
+        );
+    }
+    let detector = FrameDetector::load(
+        Path::new(&d.detector.checkpoint),
+        d.detector.score_threshold as f32,
+    )
+    .with_context(|| format!("detector.checkpoint {}", d.detector.checkpoint))?;
+    tracing::info!(
+        checkpoint = d.detector.checkpoint,
+        score_threshold = d.detector.score_threshold,
+        "source: detector"
+    );
+    Ok(Some((detector, d.detector.prior())))
+}
+
+/// One frame's objects from the params' source.
+fn objects(
+    core: &mut DiscoveryCore,
+    detector: &mut Option<(FrameDetector, PriorParams)>,
+    frame: SyncFrame,
+) -> DiscoveredFrame {
+    match detector {
+        Some((d, prior)) => core.detect(frame, d, prior),
+        None => core.discover(frame),
+    }
+}
+
 /// Merges, in rising precedence: the params files (their defaults where they say nothing), the
 /// command-line values given (`--max-sync-gap-ms`, `--roi-range-m`, `--fixed-frame`), then the
 /// method preset (clusterer, window length, scene flow for the `-flow` methods or `--flow`).
@@ -651,6 +695,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         None => DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone()),
     }
     .context("discovery parameters")?;
+    let mut detector = detector_source(&node_params, args.method)?;
 
     // Passes before labeling: the site's ground model, MODEST's traversals.
     src.placer.warn = false;
@@ -689,14 +734,14 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         for frame in core.assemble(input)? {
             push_exports(&mut export, &frame)?;
             let t = Instant::now();
-            pass.frame(core.discover(frame), t)?;
+            pass.frame(objects(&mut core, &mut detector, frame), t)?;
         }
         Ok(Flow::Continue)
     })?;
     for frame in core.finish_sync() {
         push_exports(&mut export, &frame)?;
         let t = Instant::now();
-        pass.frame(core.discover(frame), t)?;
+        pass.frame(objects(&mut core, &mut detector, frame), t)?;
     }
     pass.bar.finish_and_clear();
     let t = Instant::now();
@@ -721,6 +766,14 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let mut labels = pass.labels;
     let meta = labels.meta_mut();
     meta.insert("method".into(), json!(args.method.name()));
+    if let Some((d, _)) = &detector {
+        meta.insert("source".into(), json!(Source::Detector.name()));
+        meta.insert(
+            "checkpoint".into(),
+            json!(node_params.discovery.detector.checkpoint),
+        );
+        meta.insert("detections_kept".into(), json!(d.boxes_found()));
+    }
     meta.insert("bag".into(), json!(args.bag.display().to_string()));
     meta.insert("fixed_frame".into(), json!(fixed_frame));
     meta.insert("sensors".into(), json!(topics));

@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context as _, bail};
-use rsu_detector::{DecodeOptions, Detector, Manifest};
+use rsu_detector::{DecodeOptions, Detection, Detector, Manifest};
 use rsu_perception::discovery::{BoxPrior, PriorParams, SyncFrame};
 use rsu_perception::eval::EvalResult;
 use rsu_pipeline::params::LabelParams;
@@ -395,14 +395,7 @@ fn pseudo_label(
             let boxes: Vec<BoxPrior> = detector
                 .detect(&features, &options)
                 .iter()
-                .map(|b| BoxPrior {
-                    centre: b.center_m.map(f64::from),
-                    length_m: b.size_m[0].into(),
-                    width_m: b.size_m[1].into(),
-                    height_m: b.size_m[2].into(),
-                    yaw: b.yaw_rad.into(),
-                    score: b.score.into(),
-                })
+                .map(Detection::prior)
                 .collect();
             kept += boxes.len();
             let stamp_ns = frame.stamp_ns;

@@ -164,3 +164,101 @@ fn live_warmup_discovers_only_the_frames_young_enough() {
         [700 * MS, 800 * MS, 900 * MS, 1000 * MS, 1100 * MS]
     );
 }
+
+/// A flat ground (site z = 0 under a sensor 5 m up) and a car-sized block at (10, 5).
+fn ground_and_car(frame_id: &str, stamp_ns: i64) -> PointCloud2 {
+    let mut xyz = Vec::new();
+    for i in 0..60 {
+        for j in 0..60 {
+            xyz.push([i as f32 * 0.5 - 15.0, j as f32 * 0.5 - 15.0 + 5.0, -5.0]);
+        }
+    }
+    for i in 0..=20 {
+        for k in 1..=8 {
+            let (x, z) = (8.0 + i as f32 * 0.2, -5.0 + k as f32 * 0.2);
+            xyz.push([x, 4.0, z]);
+            xyz.push([x, 6.0, z]);
+        }
+    }
+    let c = Cloud {
+        xyz,
+        ..Cloud::default()
+    };
+    let header = Header {
+        stamp: Time::from_nanos(stamp_ns),
+        frame_id: frame_id.into(),
+    };
+    rsu_msgs::pointcloud2::encode_xyzi(&c, header).expect("encodes")
+}
+
+/// Boxes at fixed places, recording the frames it was asked about.
+#[derive(Debug)]
+struct FixedBoxes {
+    seen: std::sync::Arc<std::sync::Mutex<Vec<i64>>>,
+}
+
+impl BoxSource for FixedBoxes {
+    fn boxes(&mut self, frame: &SyncFrame) -> Vec<rsu_perception::discovery::BoxPrior> {
+        self.seen.lock().unwrap().push(frame.stamp_ns);
+        let at = |x: f64, y: f64, score: f64| rsu_perception::discovery::BoxPrior {
+            centre: [x, y, 0.8],
+            length_m: 4.4,
+            width_m: 2.2,
+            height_m: 1.8,
+            yaw: 0.0,
+            score,
+        };
+        // The car, and a box on empty ground (no points above it: dropped).
+        vec![at(10.0, 5.0, 0.9), at(-8.0, -6.0, 0.95)]
+    }
+}
+
+#[test]
+fn a_box_source_replaces_discovery_after_the_same_warm_up() {
+    let mut intake = DiscoveryIntake::new(vec!["/a".into()], None, None, 50 * MS);
+    intake.add_tf(&tf("site", "lidar_a", 0.0)).unwrap();
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let mut worker = DiscoveryWorker::new(
+        DiscoveryParams::default(),
+        vec!["/a".into()],
+        50 * MS,
+        3,
+        None,
+    )
+    .unwrap()
+    .with_box_source(
+        Box::new(FixedBoxes {
+            seen: std::sync::Arc::clone(&seen),
+        }),
+        PriorParams::default(),
+    );
+    let mut frames = Vec::new();
+    for k in 0..6 {
+        frames.extend(intake.push(0, ground_and_car("lidar_a", k * 100 * MS)));
+    }
+    frames.extend(intake.finish());
+    let mut out = Vec::new();
+    for f in frames {
+        let n = worker.push(f).unwrap();
+        if out.is_empty() && !n.is_empty() {
+            // The warm-up's frames come out together, once the ground is learned.
+            assert_eq!(n.len(), 3);
+        }
+        out.extend(n);
+    }
+    out.extend(worker.finish());
+    let stamps: Vec<i64> = (0..6).map(|k| k * 100 * MS).collect();
+    assert_eq!(*seen.lock().unwrap(), stamps, "every frame once, in order");
+    assert_eq!(
+        out.iter().map(|f| f.frame.stamp_ns).collect::<Vec<_>>(),
+        stamps
+    );
+    for f in &out {
+        assert_eq!(f.msg.objects.len(), 1, "the car only: {:?}", f.msg.objects);
+        let o = &f.msg.objects[0];
+        let c = &o.bbox.center.position;
+        assert!((c.x - 10.0).abs() < 0.3 && (c.y - 5.0).abs() < 0.3, "{c:?}");
+        // Most of its 336 side points (the lowest rows are within the ground band).
+        assert!(o.num_points >= 250, "{}", o.num_points);
+    }
+}

@@ -225,6 +225,11 @@ fn out_of_range_value_is_an_error_naming_the_dotted_key() {
             "discovery.ground.surface_every_frames",
         ),
         ("max_sync_gap_ms: -5\n", "max_sync_gap_ms"),
+        ("source: detector\n", "detector.checkpoint"),
+        (
+            "detector:\n      score_threshold: 1.0\n",
+            "detector.score_threshold",
+        ),
         ("tracker:\n      min_hits: 0\n", "tracker.min_hits"),
         (
             "refine:\n      online_refit_every: 0\n",
