@@ -151,8 +151,8 @@ pub fn site_sensor_topics(site_yaml: &Path) -> anyhow::Result<Vec<String>> {
     }
     let text = std::fs::read_to_string(site_yaml)
         .with_context(|| format!("reading {}", site_yaml.display()))?;
-    let site: Site =
-        serde_yaml::from_str(&text).with_context(|| format!("parsing {}", site_yaml.display()))?;
+    let site: Site = serde_norway::from_str(&text)
+        .with_context(|| format!("parsing {}", site_yaml.display()))?;
     let mut topics: Vec<String> = site.sensors.into_iter().map(|s| s.topic).collect();
     topics.sort();
     Ok(topics)

@@ -75,7 +75,7 @@ pub enum BagError {
         path: PathBuf,
         /// The YAML error.
         #[source]
-        source: serde_yaml::Error,
+        source: serde_norway::Error,
     },
     /// metadata.yaml parses but describes something this crate does not read.
     #[error("unsupported bag {path}: {reason}")]

@@ -71,7 +71,7 @@ struct TopicMetaIn {
     type_name: String,
     serialization_format: String,
     #[serde(default)]
-    offered_qos_profiles: serde_yaml::Value,
+    offered_qos_profiles: serde_norway::Value,
     #[serde(default)]
     type_description_hash: Option<String>,
 }
@@ -128,12 +128,12 @@ struct FileEntryOut<'a> {
     message_count: u64,
 }
 
-fn qos_text(value: &serde_yaml::Value) -> String {
+fn qos_text(value: &serde_norway::Value) -> String {
     match value {
-        serde_yaml::Value::Null => String::new(),
-        serde_yaml::Value::String(s) => s.clone(),
+        serde_norway::Value::Null => String::new(),
+        serde_norway::Value::String(s) => s.clone(),
         // Version 9 stores the profiles as a YAML list; hand them on as YAML text like older versions.
-        other => serde_yaml::to_string(other)
+        other => serde_norway::to_string(other)
             .map(|s| s.trim_end().to_owned())
             .unwrap_or_default(),
     }
@@ -149,10 +149,11 @@ impl BagMetadata {
 
     /// Parses metadata.yaml text; `path` is only used in errors.
     pub fn parse(text: &str, path: &Path) -> BagResult<Self> {
-        let file: FileIn = serde_yaml::from_str(text).map_err(|source| BagError::MetadataYaml {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file: FileIn =
+            serde_norway::from_str(text).map_err(|source| BagError::MetadataYaml {
+                path: path.to_path_buf(),
+                source,
+            })?;
         let info = file.rosbag2_bagfile_information;
         let unsupported = |reason: String| BagError::Unsupported {
             path: path.to_path_buf(),
@@ -252,7 +253,7 @@ impl BagMetadata {
                 files,
             },
         };
-        serde_yaml::to_string(&out).map_err(|source| BagError::MetadataYaml {
+        serde_norway::to_string(&out).map_err(|source| BagError::MetadataYaml {
             path: PathBuf::from("metadata.yaml"),
             source,
         })

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 use ros2_client::ParameterValue;
 use serde::Serialize;
 use serde::de::DeserializeOwned;
-use serde_yaml::{Mapping, Number, Value};
+use serde_norway::{Mapping, Number, Value};
 
 use crate::params::{ParamError, params_from_mapping};
 
@@ -15,7 +15,7 @@ use crate::params::{ParamError, params_from_mapping};
 pub enum ParamsToRosError {
     /// serde could not serialize the struct.
     #[error("cannot serialize params: {0}")]
-    Serialize(#[from] serde_yaml::Error),
+    Serialize(#[from] serde_norway::Error),
     /// The struct is not a mapping at the top level.
     #[error("params must serialize to a mapping of names")]
     NotAMapping,
@@ -36,7 +36,7 @@ pub enum ParamsToRosError {
 pub fn to_ros_parameters<P: Serialize>(
     params: &P,
 ) -> Result<BTreeMap<String, ParameterValue>, ParamsToRosError> {
-    let Value::Mapping(top) = serde_yaml::to_value(params)? else {
+    let Value::Mapping(top) = serde_norway::to_value(params)? else {
         return Err(ParamsToRosError::NotAMapping);
     };
     let mut out = BTreeMap::new();

@@ -251,7 +251,7 @@ pub fn add_transforms(tree: &mut TfTree, tf: &TFMessage) -> anyhow::Result<()> {
 pub fn read_site(path: &Path) -> anyhow::Result<SiteDescription> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading site config {}", path.display()))?;
-    serde_yaml::from_str::<SiteDescription>(&text)
+    serde_norway::from_str::<SiteDescription>(&text)
         .with_context(|| format!("parsing site config {}", path.display()))
 }
 

@@ -15,7 +15,7 @@ use rsu_perception::refine::RefineParams;
 use rsu_perception::track::TrackerParams;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
-use serde_yaml::{Mapping, Value};
+use serde_norway::{Mapping, Value};
 
 pub use file::{ParamError, Validate, check_absolute_topic, check_range};
 
@@ -468,7 +468,7 @@ pub struct LabelParams {
 
 /// The top-level keys of a params struct (from its serialized default).
 fn top_keys<P: Serialize + Default>() -> Vec<Value> {
-    match serde_yaml::to_value(P::default()) {
+    match serde_norway::to_value(P::default()) {
         Ok(Value::Mapping(m)) => m.into_iter().map(|(k, _)| k).collect(),
         _ => Vec::new(),
     }

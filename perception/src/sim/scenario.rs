@@ -36,7 +36,7 @@ pub enum ScenarioError {
         /// Where the text came from.
         source_name: String,
         /// The parser's error (names the key, line and column).
-        source: serde_yaml::Error,
+        source: serde_norway::Error,
     },
     /// The file could not be read.
     #[error("scenario file `{path}`: {source}")]
@@ -89,7 +89,7 @@ pub struct Scenario {
     #[serde(default)]
     pub ground: GroundSpec,
     /// Static scene objects, each a one-key map (`- building: {...}`).
-    #[serde(default, with = "serde_yaml::with::singleton_map_recursive")]
+    #[serde(default, with = "serde_norway::with::singleton_map_recursive")]
     pub statics: Vec<StaticSpec>,
     /// Traffic signals the lanes refer to.
     #[serde(default)]
@@ -334,7 +334,7 @@ pub struct SensorSpec {
 impl Scenario {
     /// Parses a scenario from YAML text and validates it.
     pub fn from_yaml(text: &str, source_name: &str) -> Result<Self, ScenarioError> {
-        let s: Scenario = serde_yaml::from_str(text).map_err(|source| ScenarioError::Yaml {
+        let s: Scenario = serde_norway::from_str(text).map_err(|source| ScenarioError::Yaml {
             source_name: source_name.to_string(),
             source,
         })?;

@@ -280,8 +280,8 @@ fn organized_cloud_puts_each_point_in_its_cell_and_zeros_elsewhere() {
 fn site_description_round_trips_through_yaml_and_maps_sensor_origin() {
     let sim = Simulator::new(crossing(), TEST_SEED).unwrap();
     let site = sim.site();
-    let text = serde_yaml::to_string(&site).unwrap();
-    let back: SiteDescription = serde_yaml::from_str(&text).unwrap();
+    let text = serde_norway::to_string(&site).unwrap();
+    let back: SiteDescription = serde_norway::from_str(&text).unwrap();
     assert_eq!(back, site);
     let s = &site.sensors[0];
     let iso = s.site_from_sensor();

@@ -173,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
 
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
-    let site_yaml = serde_yaml::to_string(&site).context("serialising site.yaml")?;
+    let site_yaml = serde_norway::to_string(&site).context("serialising site.yaml")?;
     write_atomic(&args.out.join("site.yaml"), site_yaml.as_bytes())?;
 
     let compression = match args.compression.as_str() {
@@ -378,7 +378,8 @@ mod tests {
         let gt = DetectionFile::read(&out.join("gt.json")).unwrap();
         assert_eq!(gt.results.len(), 3);
         let site: rsu_perception::sim::SiteDescription =
-            serde_yaml::from_str(&std::fs::read_to_string(out.join("site.yaml")).unwrap()).unwrap();
+            serde_norway::from_str(&std::fs::read_to_string(out.join("site.yaml")).unwrap())
+                .unwrap();
         assert_eq!(site.sensors.len(), 1);
         // Per-point labels: one record per frame, as many labels as points.
         let labels = std::fs::read(out.join("point_labels/lidar_se.bin")).unwrap();

@@ -32,7 +32,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
-use serde_yaml::{Mapping, Value};
+use serde_norway::{Mapping, Value};
 
 /// ROS's built-in parameter, declared by ros2-client on every node.
 pub const USE_SIM_TIME: &str = "use_sim_time";
@@ -54,7 +54,7 @@ pub enum ParamError {
         /// The file.
         path: PathBuf,
         /// The parser error.
-        source: serde_yaml::Error,
+        source: serde_norway::Error,
     },
     /// The params file is YAML but not the `/<node>: ros__parameters:` shape.
     #[error("params file {path}: {reason}")]
@@ -273,7 +273,7 @@ pub fn apply_overrides(
     overrides: &[(String, String)],
 ) -> Result<(), ParamError> {
     for (name, text) in overrides {
-        let value: Value = serde_yaml::from_str(text).map_err(|e| ParamError::Invalid {
+        let value: Value = serde_norway::from_str(text).map_err(|e| ParamError::Invalid {
             key: name.clone(),
             reason: format!("-p value {text:?} is not a YAML value: {e}"),
         })?;
@@ -324,7 +324,7 @@ pub fn node_section(yaml: &str, path: &Path, node_name: &str) -> Result<Mapping,
         path: path.to_owned(),
         reason,
     };
-    let doc: Value = serde_yaml::from_str(yaml).map_err(|source| ParamError::Yaml {
+    let doc: Value = serde_norway::from_str(yaml).map_err(|source| ParamError::Yaml {
         path: path.to_owned(),
         source,
     })?;
@@ -428,7 +428,7 @@ pub fn params_from_mapping<P: DeserializeOwned>(
     mapping: Mapping,
     node_name: &str,
 ) -> Result<P, ParamError> {
-    match serde_yaml::from_value::<P>(Value::Mapping(mapping.clone())) {
+    match serde_norway::from_value::<P>(Value::Mapping(mapping.clone())) {
         Ok(p) => Ok(p),
         Err(err) => {
             let key = blame_key::<P>(&mapping, &[]).unwrap_or_else(|| "<params>".to_owned());
@@ -448,7 +448,7 @@ fn blame_key<P: DeserializeOwned>(mapping: &Mapping, prefix: &[Value]) -> Option
     for (key, value) in mapping {
         let mut path = prefix.to_vec();
         path.push(key.clone());
-        if serde_yaml::from_value::<P>(nest(&path, value.clone())).is_ok() {
+        if serde_norway::from_value::<P>(nest(&path, value.clone())).is_ok() {
             continue;
         }
         if let Value::Mapping(inner) = value
@@ -485,7 +485,7 @@ pub fn merge_into(base: &mut Mapping, over: Mapping) {
 fn display_key(key: &Value) -> String {
     match key {
         Value::String(s) => s.clone(),
-        other => serde_yaml::to_string(other)
+        other => serde_norway::to_string(other)
             .map(|s| s.trim().to_owned())
             .unwrap_or_else(|_| format!("{other:?}")),
     }

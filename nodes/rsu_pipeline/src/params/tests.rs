@@ -309,14 +309,14 @@ fn bounded_leaves(s: &Json, prefix: &str, out: &mut Vec<(String, bool, Json)>) {
 }
 
 /// `{a: {b: {c: value}}}` for `a.b.c`.
-fn nested(key: &str, value: serde_yaml::Value) -> Mapping {
+fn nested(key: &str, value: serde_norway::Value) -> Mapping {
     let mut parts: Vec<&str> = key.split('.').collect();
     let leaf = parts.pop().unwrap();
     let mut m = Mapping::new();
     m.insert(leaf.into(), value);
     for p in parts.into_iter().rev() {
         let mut outer = Mapping::new();
-        outer.insert(p.into(), serde_yaml::Value::Mapping(m));
+        outer.insert(p.into(), serde_norway::Value::Mapping(m));
         m = outer;
     }
     m
@@ -347,9 +347,9 @@ fn values_just_outside_the_schema_ranges_are_errors_naming_the_key() {
             }
             for v in misses {
                 let value = if integer {
-                    serde_yaml::Value::Number((v as i64).into())
+                    serde_norway::Value::Number((v as i64).into())
                 } else {
-                    serde_yaml::Value::Number(v.into())
+                    serde_norway::Value::Number(v.into())
                 };
                 let result =
                     file::params_from_mapping::<P>(nested(&key, value), node).and_then(P::validate);
