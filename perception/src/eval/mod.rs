@@ -153,6 +153,9 @@ pub struct EvalResult {
     /// BEV IoU recall per GT range from the site origin (`"r<20m"`, `"20m<=r<40m"`, `"r>=40m"`).
     #[serde(default)]
     pub recall_bev_iou03_by_range: BTreeMap<String, BucketRecall>,
+    /// BEV IoU recall per GT attribute (`"vehicle.moving"`, `"vehicle.parked"`,
+    /// `"vehicle.stopped"`; GT without an attribute is in none).
+    pub recall_bev_iou03_by_attribute: BTreeMap<String, BucketRecall>,
     /// In-range predictions not matched at BEV IoU >= the threshold, per GT sample (frame).
     #[serde(default)]
     pub false_boxes_bev_iou03_per_frame: f64,
@@ -392,6 +395,36 @@ fn bucket_recall(
     out
 }
 
+/// Recall of the GT grouped by its attribute name (GT without one is left out).
+fn attribute_recall(
+    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
+    matched: &BTreeMap<String, Vec<bool>>,
+) -> BTreeMap<String, BucketRecall> {
+    let mut out: BTreeMap<String, BucketRecall> = BTreeMap::new();
+    for (token, boxes) in gt_kept {
+        for (gi, b) in boxes.iter().enumerate() {
+            if b.attribute_name.is_empty() {
+                continue;
+            }
+            let bucket = out
+                .entry(b.attribute_name.clone())
+                .or_insert(BucketRecall {
+                    n_gt: 0,
+                    n_matched: 0,
+                    recall: 0.0,
+                });
+            bucket.n_gt += 1;
+            if matched.get(*token).is_some_and(|f| f[gi]) {
+                bucket.n_matched += 1;
+            }
+        }
+    }
+    for bucket in out.values_mut() {
+        bucket.recall = fraction(bucket.n_matched, bucket.n_gt);
+    }
+    out
+}
+
 fn check_box(side: &'static str, b: &DetectionBox, index: usize) -> Result<(), EvalError> {
     let non_finite = |field| EvalError::NonFinite {
         side,
@@ -593,6 +626,7 @@ pub fn evaluate(
     let by_range = bucket_recall(&gt_kept, &bev, &RANGE_BUCKETS_M, |b| {
         Some(b.translation[0].hypot(b.translation[1]))
     });
+    let by_attribute = attribute_recall(&gt_kept, &bev);
     // Frames: every GT sample (a sample without in-range GT still counts as a frame).
     let n_frames = gt.results.len();
     let n_false = preds.len() - n_bev; // one-to-one: a matched GT is a matched prediction
@@ -613,6 +647,7 @@ pub fn evaluate(
         recall_bev_iou03_by_length: by_length,
         recall_bev_iou03_by_points: by_points,
         recall_bev_iou03_by_range: by_range,
+        recall_bev_iou03_by_attribute: by_attribute,
         false_boxes_bev_iou03_per_frame: if n_frames == 0 {
             0.0
         } else {
@@ -666,9 +701,15 @@ pub fn table(r: &EvalResult) -> String {
     }
     let points: Vec<&str> = POINT_BUCKETS.iter().map(|(n, _)| *n).collect();
     let ranges: Vec<&str> = RANGE_BUCKETS_M.iter().map(|(n, _)| *n).collect();
+    let attributes: Vec<&str> = r
+        .recall_bev_iou03_by_attribute
+        .keys()
+        .map(String::as_str)
+        .collect();
     for (title, buckets, order) in [
         ("points", &r.recall_bev_iou03_by_points, points),
         ("range", &r.recall_bev_iou03_by_range, ranges),
+        ("attribute", &r.recall_bev_iou03_by_attribute, attributes),
     ] {
         let row: Vec<String> = order
             .iter()
@@ -954,6 +995,18 @@ mod tests {
             r.parked
         );
         assert!(table(&r).contains("parked GT (2 TP)"), "{}", table(&r));
+        // Recall by attribute: the GT without one is in no group.
+        let by: Vec<(&str, usize, usize)> = r
+            .recall_bev_iou03_by_attribute
+            .iter()
+            .map(|(k, b)| (k.as_str(), b.n_matched, b.n_gt))
+            .collect();
+        assert_eq!(by, [("vehicle.moving", 1, 1), ("vehicle.parked", 2, 2)]);
+        assert!(
+            table(&r).contains("recall BEV by attribute vehicle.moving 1/1  vehicle.parked 2/2"),
+            "{}",
+            table(&r)
+        );
     }
 
     #[test]
