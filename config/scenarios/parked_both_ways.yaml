@@ -6,6 +6,8 @@
 # - An angled lot on the NW corner (45 and 135 degrees) and a perpendicular row on the SE corner.
 # - Three bus shelters, one beside the parking lane (a car-sized static structure next to cars).
 # - Ground rising 2 % to the east and 1 % to the north (0.8 m over the 40 m range in x).
+# - Bays are taken in 3 recordings (seeds) of 4, each time parked a little differently (up to
+#   0.3 m and 3 degrees): the shelters are the same in every recording, the parked vehicles not.
 # Load it by path: rsu simulate --scenario config/scenarios/parked_both_ways.yaml ...
 name: parked_both_ways
 description: the crossing with parked vehicles facing both ways and angled, shelters beside them, sloped ground
@@ -37,25 +39,25 @@ statics:
   - tree: {xy_m: [20, -9], height_m: 7, crown_m: 4}
   - tree: {xy_m: [-10.3, -25], height_m: 7, crown_m: 3}
   # East arm parking lane (y = -5.3): both directions, bumper to bumper.
-  - parked: {class: car, center_m: [18, -5.3], yaw_deg: 0}
-  - parked: {class: car, center_m: [23.5, -5.3], yaw_deg: 180}
-  - parked: {class: van, center_m: [29.5, -5.4], yaw_deg: 180}
-  - parked: {class: car, center_m: [35.5, -5.3], yaw_deg: 0}
-  - parked: {class: truck, center_m: [53, -5.6], yaw_deg: 180}
+  - parked: {class: car, center_m: [18, -5.3], yaw_deg: 0, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [23.5, -5.3], yaw_deg: 180, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: van, center_m: [29.5, -5.4], yaw_deg: 180, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [35.5, -5.3], yaw_deg: 0, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: truck, center_m: [53, -5.6], yaw_deg: 180, occupancy: 0.75, jitter_m: 0.3}
   # West arm, north side (y = 5.3): both directions.
-  - parked: {class: car, center_m: [-20, 5.3], yaw_deg: 180}
-  - parked: {class: car, center_m: [-25.5, 5.3], yaw_deg: 0}
-  - parked: {class: car, center_m: [-40, 5.3], yaw_deg: 0}
+  - parked: {class: car, center_m: [-20, 5.3], yaw_deg: 180, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [-25.5, 5.3], yaw_deg: 0, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [-40, 5.3], yaw_deg: 0, occupancy: 0.75, jitter_m: 0.3}
   # NW lot: angled bays.
-  - parked: {class: car, center_m: [-18, 14], yaw_deg: 45}
-  - parked: {class: car, center_m: [-21.5, 14], yaw_deg: 45}
-  - parked: {class: van, center_m: [-25, 14.2], yaw_deg: 225}
-  - parked: {class: car, center_m: [-28.5, 14], yaw_deg: 135}
+  - parked: {class: car, center_m: [-18, 14], yaw_deg: 45, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [-21.5, 14], yaw_deg: 45, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: van, center_m: [-25, 14.2], yaw_deg: 225, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [-28.5, 14], yaw_deg: 135, occupancy: 0.75, jitter_m: 0.3}
   # SE corner: a perpendicular row, noses in and out.
-  - parked: {class: car, center_m: [16, -14], yaw_deg: 90}
-  - parked: {class: car, center_m: [18.6, -14], yaw_deg: -90}
-  - parked: {class: car, center_m: [21.2, -14], yaw_deg: 90}
-  - parked: {class: car, center_m: [-5.3, 28], yaw_deg: -90}
+  - parked: {class: car, center_m: [16, -14], yaw_deg: 90, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [18.6, -14], yaw_deg: -90, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [21.2, -14], yaw_deg: 90, occupancy: 0.75, jitter_m: 0.3}
+  - parked: {class: car, center_m: [-5.3, 28], yaw_deg: -90, occupancy: 0.75, jitter_m: 0.3}
 
 signals:
   - {name: ew, cycle_s: 40, green_s: 16, amber_s: 3, offset_s: 0}

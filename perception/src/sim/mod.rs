@@ -348,13 +348,37 @@ impl Simulator {
         };
         let static_prims = scene::static_prims(&scenario.statics, &ground);
         let mut parked = Vec::new();
+        // Which bays are taken and how their vehicles stand: a stream of its own, so scenarios
+        // without occupancy or jitter draw nothing and their traffic is what it always was.
+        let mut bay_rng = ChaCha8Rng::seed_from_u64(seed);
+        bay_rng.set_stream(u64::MAX - 1);
         for s in &scenario.statics {
             if let scenario::StaticSpec::Parked {
                 class,
                 center_m,
                 yaw_deg,
+                occupancy,
+                jitter_m,
             } = *s
             {
+                if occupancy < 1.0 && bay_rng.gen_range(0.0..1.0) >= occupancy {
+                    continue;
+                }
+                let (center_m, yaw_deg) = if jitter_m > 0.0 {
+                    let along = bay_rng.gen_range(-jitter_m..=jitter_m);
+                    let across = bay_rng.gen_range(-jitter_m..=jitter_m);
+                    let turn = bay_rng.gen_range(-10.0 * jitter_m..=10.0 * jitter_m);
+                    let (s, c) = yaw_deg.to_radians().sin_cos();
+                    (
+                        [
+                            center_m[0] + along * c - across * s,
+                            center_m[1] + along * s + across * c,
+                        ],
+                        yaw_deg + turn,
+                    )
+                } else {
+                    (center_m, yaw_deg)
+                };
                 for part in traffic::parts(class) {
                     // Parts of a parked semi line up behind the tractor.
                     let yaw = yaw_deg.to_radians();

@@ -202,9 +202,21 @@ pub enum StaticSpec {
         /// Heading, degrees.
         #[serde(default)]
         yaw_deg: f64,
+        /// Probability that the bay holds its vehicle in a recording (drawn per seed): recordings
+        /// of one site on different days do not find every bay taken. 1: always there.
+        #[serde(default = "default_occupancy")]
+        occupancy: f64,
+        /// How differently the vehicle is parked from one recording to the next (per seed): its
+        /// centre moves by up to this along and across its heading, metres, and its heading by
+        /// up to `10 * jitter_m` degrees. 0: always at `center_m`, `yaw_deg`.
+        #[serde(default)]
+        jitter_m: f64,
     },
 }
 
+fn default_occupancy() -> f64 {
+    1.0
+}
 fn default_wall_thickness() -> f64 {
     0.3
 }
@@ -414,6 +426,21 @@ impl Scenario {
             }
             if s.dropout.is_some_and(|d| !(0.0..1.0).contains(&d)) {
                 return Err(bad(format!("sensors[{i}].dropout"), "must be in 0..1"));
+            }
+        }
+        for (i, s) in self.statics.iter().enumerate() {
+            if let StaticSpec::Parked {
+                occupancy,
+                jitter_m,
+                ..
+            } = *s
+            {
+                if !(0.0..=1.0).contains(&occupancy) {
+                    return Err(bad(format!("statics[{i}].occupancy"), "must be in 0..=1"));
+                }
+                if !(0.0..=2.0).contains(&jitter_m) {
+                    return Err(bad(format!("statics[{i}].jitter_m"), "must be in 0..=2"));
+                }
             }
         }
         let signals: BTreeSet<&str> = self.signals.iter().map(|s| s.name.as_str()).collect();

@@ -2,6 +2,7 @@
 
 use super::*;
 use geom::Shape;
+use scenario::StaticSpec;
 
 /// The GT box of `o` as a shape.
 fn gt_shape(o: &ObjectState) -> Shape {
@@ -317,4 +318,63 @@ fn every_scenario_file_in_config_loads_and_simulates_a_frame() {
         n += 1;
     }
     assert!(n >= 4, "{n} scenario files");
+}
+
+#[test]
+fn bays_are_taken_by_occupancy_and_parked_within_the_jitter_per_seed() {
+    let parked = |s: &Scenario, seed: u64| -> Vec<[f64; 3]> {
+        let mut sim = Simulator::new(s.clone(), seed).unwrap();
+        let f = sim.next_frame();
+        f.objects
+            .iter()
+            .filter(|o| o.parked)
+            .map(|o| [o.center_m[0], o.center_m[1], o.yaw_rad])
+            .collect()
+    };
+    let base = crossing();
+    let fixed = parked(&base, 1);
+    assert!(!fixed.is_empty(), "the crossing has parked vehicles");
+    assert_eq!(
+        fixed,
+        parked(&base, 2),
+        "without occupancy or jitter every seed"
+    );
+    let mut s = base.clone();
+    for st in &mut s.statics {
+        if let StaticSpec::Parked {
+            occupancy,
+            jitter_m,
+            ..
+        } = st
+        {
+            *occupancy = 0.5;
+            *jitter_m = 0.3;
+        }
+    }
+    let mut counts = Vec::new();
+    for seed in 1..=8 {
+        let p = parked(&s, seed);
+        // Each vehicle within the jitter of a bay: 0.3 m along and across, 3 degrees.
+        for q in &p {
+            let near = fixed.iter().any(|f| {
+                (q[0] - f[0]).hypot(q[1] - f[1]) <= 0.3 * 2f64.sqrt() + 1e-9
+                    && (q[2] - f[2]).abs() <= 3f64.to_radians() + 1e-9
+            });
+            assert!(near, "seed {seed}: {q:?} is in no bay");
+        }
+        counts.push(p.len());
+    }
+    assert!(counts.iter().any(|&n| n < fixed.len()), "{counts:?}");
+    assert!(counts.iter().any(|&n| n > 0), "{counts:?}");
+    assert_eq!(parked(&s, 3), parked(&s, 3), "one seed, one draw");
+    // Out-of-range values are named.
+    if let Some(StaticSpec::Parked { occupancy, .. }) = s
+        .statics
+        .iter_mut()
+        .find(|x| matches!(x, StaticSpec::Parked { .. }))
+    {
+        *occupancy = 1.5;
+    }
+    let e = Simulator::new(s, 1).unwrap_err().to_string();
+    assert!(e.contains("occupancy"), "{e}");
 }
