@@ -66,6 +66,15 @@
         max_march_m: 3.0  # BEV distance marched towards the sensor at most, metres
         max_see_through_share: 0.2  # Objects whose see-through share exceeds this are discarded (1 disables the check)
         skip_m: 0.3  # BEV distance from the point skipped before marching (its own surface), metres
+      site_memory:  # What a site memory of earlier recordings takes for permanent structure (where one is loaded)
+        match_m: 1.0  # Two boxes are at one place when their BEV centres are at most this far apart, metres
+        max_centre_spread_m: 0.1  # A structure's box centre lies within this of its mean in every recording, metres
+        max_size_spread_m: 0.4  # A structure's length and width lie within this of their means, metres
+        max_yaw_spread_deg: 2.0  # A structure's heading (modulo pi) lies within this of its mean, degrees
+        min_frames: 50  # A recording votes only when it has at least this many frames
+        min_recordings: 3  # Nothing is filtered before the memory holds this many recordings
+        persistence: 0.75  # A landmark is structure when static in at least this share of the recordings (and rigid)
+        present_share: 0.6  # An object is static in a recording when found at one place in this share of its frames
       window_frames: 1  # Frames aggregated: the current one plus `window_frames - 1` earlier ones
     end_topic: /rsu/discovered/end  # Topic the end of this node's output is announced on (rsu_msgs/StreamEnd), absolute
     end_wait_ms: 3000.0  # After the input's end, how long to wait for counted clouds still missing, ms
@@ -80,4 +89,5 @@
     sensor_topics: ["/ouster/points"]  # Sensor topics (sensor_msgs/PointCloud2), absolute names; one synchronized frame holds o...
     sensors_end_topic: /rsu/play/end  # Topic of the input's end (rsu_msgs/StreamEnd, latched), absolute
     site_file: ""  # Site description whose sensor poses override /tf_static; empty: /tf_static only
+    site_memory_file: ""  # Site memory file: loaded at start if present (its structure is dropped), written back at stop; empty: none
     tf_static_topic: /tf_static  # The static transforms topic (tf2_msgs/TFMessage, latched), absolute

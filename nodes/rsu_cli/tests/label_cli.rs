@@ -572,3 +572,63 @@ fn params_file_with_a_misspelled_key_or_a_bad_value_stops_naming_the_key() {
         assert!(!out.path().join("labels.json").exists());
     }
 }
+
+#[test]
+fn a_site_memory_is_written_loaded_and_a_bad_one_is_named() {
+    let sim = sim_once();
+    let dir = tempfile::tempdir().unwrap();
+    // The 3 s bag is shorter than a recording that votes by default: lower the bars.
+    let params = dir.path().join("memory.params.yaml");
+    std::fs::write(
+        &params,
+        "/**:\n  ros__parameters:\n    discovery:\n      site_memory:\n        min_frames: 10\n        min_recordings: 1\n",
+    )
+    .unwrap();
+    let p = ["--params-file", params.to_str().unwrap()];
+    let first = dir.path().join("first");
+    ok(&label(&sim.join("bag"), &first, &p));
+    let read = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d).unwrap()).unwrap()
+    };
+    let memory = read(&first.join("site_memory.json"));
+    assert_eq!(memory["recordings"], 1, "{memory}");
+    assert!(
+        !memory["landmarks"].as_array().unwrap().is_empty(),
+        "{memory}"
+    );
+
+    // The same recording again: everything that stood still in it is, to the memory, structure
+    // (the same box in every recording it holds) and is dropped; moving traffic is kept.
+    let second = dir.path().join("second");
+    let mut args = p.to_vec();
+    let mem = first.join("site_memory.json");
+    args.extend(["--site-memory", mem.to_str().unwrap()]);
+    ok(&label(&sim.join("bag"), &second, &args));
+    let meta = &read(&second.join("labels.json"))["meta"]["site_memory"];
+    assert!(meta["structure_dropped"].as_u64().unwrap() > 0, "{meta}");
+    assert_eq!(read(&second.join("site_memory.json"))["recordings"], 2);
+    let boxes = |d: &Path| {
+        DetectionFile::read(&d.join("labels.json"))
+            .unwrap()
+            .results
+            .values()
+            .map(Vec::len)
+            .sum::<usize>()
+    };
+    let (a, b) = (boxes(&first), boxes(&second));
+    assert!(b < a && b > 0, "boxes {a} -> {b}");
+
+    // A file that is not a site memory stops the run, naming the option; nothing is written.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"version\": 1}").unwrap();
+    let out = dir.path().join("third");
+    let run = label(
+        &sim.join("bag"),
+        &out,
+        &["--site-memory", bad.to_str().unwrap()],
+    );
+    assert!(!run.status.success());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("--site-memory"), "{stderr}");
+    assert!(!out.join("labels.json").exists());
+}

@@ -35,6 +35,8 @@ use rsu_node::launch::Started;
 use rsu_node::node::publish_reliable as publish;
 use rsu_node::ros2_client::Publisher;
 use rsu_node::{DiagnosticsOutputs, NodeStats, qos};
+use rsu_perception::discovery::SiteMemory;
+use rsu_perception::export::write_atomic;
 use rsu_perception::ground::GroundModel;
 use rsu_pipeline::edge::read_site;
 use rsu_pipeline::live::{DiscoveryIntake, DiscoveryWorker, FrameQueue, IntakeFrame};
@@ -116,6 +118,10 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
     )
     .context("discovery parameters")?
     .with_warmup_max_age_ns(max_age_ns(&p));
+    let worker = match load_site_memory(&p.site_memory_file)? {
+        Some(m) => worker.with_site_memory(m),
+        None => worker,
+    };
     let worker = match p.source {
         Source::Discovery => worker,
         Source::Detector => {
@@ -267,7 +273,20 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
     if !p.ground_model_file.is_empty()
         && let Some(g) = worker.ground()
     {
-        save_ground(Path::new(&p.ground_model_file), g)?;
+        save_json(
+            Path::new(&p.ground_model_file),
+            &g.to_json().context("serialising the ground model")?,
+            "ground model",
+        )?;
+    }
+    if !p.site_memory_file.is_empty()
+        && let Some(m) = worker.updated_site_memory()
+    {
+        save_json(
+            Path::new(&p.site_memory_file),
+            &m.to_json().context("serialising the site memory")?,
+            "site memory",
+        )?;
     }
     {
         let mut st = lock(&stats);
@@ -334,13 +353,28 @@ fn load_ground(path: &str) -> anyhow::Result<Option<GroundModel>> {
     Ok(Some(g))
 }
 
-fn save_ground(path: &Path, g: &GroundModel) -> anyhow::Result<()> {
-    let text = g.to_json().context("serialising the ground model")?;
-    let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, text)
-        .and_then(|()| std::fs::rename(&tmp, path))
-        .with_context(|| format!("writing the ground model {}", path.display()))?;
-    tracing::info!(path = %path.display(), "saved the ground model");
+fn load_site_memory(path: &str) -> anyhow::Result<Option<SiteMemory>> {
+    if path.is_empty() || !Path::new(path).exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading site_memory_file {path}"))?;
+    let m =
+        SiteMemory::from_json(&text).with_context(|| format!("parsing site_memory_file {path}"))?;
+    tracing::info!(
+        path,
+        recordings = m.recordings,
+        landmarks = m.landmarks.len(),
+        "loaded the site memory"
+    );
+    Ok(Some(m))
+}
+
+/// Writes `text` to `path` atomically (a temporary file renamed over it).
+fn save_json(path: &Path, text: &str, what: &str) -> anyhow::Result<()> {
+    write_atomic(path, text.as_bytes())
+        .with_context(|| format!("writing the {what} {}", path.display()))?;
+    tracing::info!(path = %path.display(), "saved the {what}");
     Ok(())
 }
 
@@ -459,6 +493,7 @@ fn work(
         for f in frames {
             let stamp_ns = f.msg.header.stamp.to_nanos();
             let objects = f.msg.objects.len() as u64;
+            let structure = u64::from(f.stats.site_structure);
             let detections = detections_of_discovered(&f.msg);
             if publish(&out.discovered, f.msg) {
                 published += 1;
@@ -474,6 +509,9 @@ fn work(
             let mut st = lock(stats);
             st.add("frames_out", 1);
             st.add("objects_out", objects);
+            if structure > 0 {
+                st.add("objects_site_structure", structure);
+            }
             st.stage_ms(out.stage, per_frame_ms);
             st.latency_ms(latency_ms);
         }

@@ -16,7 +16,7 @@ use rsu_msgs::rsu::DiscoveredObjectArray;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
 use rsu_perception::discovery::{
     BoxPrior, BoxSource, DiscoveredObject, Discoverer, DiscoveryParams, FrameStats, PriorParams,
-    SensorCloud, SyncFrame,
+    SensorCloud, SiteMemory, SiteObservation, SyncFrame,
 };
 use rsu_perception::ground::{GroundModel, GroundParamsError};
 use rsu_perception::sync::{ApproxSync, Group, SyncStats};
@@ -160,6 +160,12 @@ pub struct DiscoveryCore {
     /// Frames whose clustering call failed (they yield no objects), by error kind
     /// ([`FrameStats::clustering_error`]).
     clustering_errors: BTreeMap<&'static str, u64>,
+    /// The site memory of earlier recordings, when one was loaded (it filters structure).
+    memory: Option<SiteMemory>,
+    /// This run's observation of the site (every object, before the memory's filter).
+    observation: SiteObservation,
+    /// Objects the memory dropped as structure so far.
+    site_structure: u64,
 }
 
 impl DiscoveryCore {
@@ -208,6 +214,9 @@ impl DiscoveryCore {
     ) -> Self {
         Self {
             assembler: FrameAssembler::new(topics.clone(), max_gap_ns),
+            observation: SiteObservation::new(&discoverer.params().site_memory),
+            memory: None,
+            site_structure: 0,
             discoverer,
             sensor_names: topics.clone(),
             topics,
@@ -236,6 +245,25 @@ impl DiscoveryCore {
     /// The ground model as learned so far (to save beside the labels or for the next start).
     pub fn ground(&self) -> &GroundModel {
         self.discoverer.ground()
+    }
+
+    /// Filters the objects of the frames discovered next by a site memory of earlier recordings
+    /// (objects on its permanent structure are dropped and counted).
+    pub fn set_site_memory(&mut self, memory: SiteMemory) {
+        self.memory = Some(memory);
+    }
+
+    /// The site memory with this run added (the loaded one, or an empty one, plus what this run
+    /// observed; unchanged when the run was too short to vote), to save for the next run.
+    pub fn updated_site_memory(&self) -> SiteMemory {
+        let mut m = self.memory.clone().unwrap_or_default();
+        m.add_recording(&self.observation, &self.discoverer.params().site_memory);
+        m
+    }
+
+    /// Objects dropped as site structure by the loaded memory so far.
+    pub fn site_structure_dropped(&self) -> u64 {
+        self.site_structure
     }
 
     /// The sync's counters (groups, frames without each sensor, late messages).
@@ -301,13 +329,23 @@ impl DiscoveryCore {
         }
         self.discovered(frame, objects, stats)
     }
-    /// The frame with its objects as the message the next cores take.
+    /// The frame with its objects as the message the next cores take: the site observed, then
+    /// the loaded memory's structure dropped.
     fn discovered(
-        &self,
+        &mut self,
         frame: SyncFrame,
-        objects: Vec<DiscoveredObject>,
-        stats: FrameStats,
+        mut objects: Vec<DiscoveredObject>,
+        mut stats: FrameStats,
     ) -> DiscoveredFrame {
+        self.observation.observe(objects.iter().map(|o| &o.fitted));
+        if let Some(m) = &self.memory {
+            let p = &self.discoverer.params().site_memory;
+            let before = objects.len();
+            objects.retain(|o| !m.is_structure(&o.fitted, p));
+            stats.site_structure = (before - objects.len()) as u32;
+            stats.objects = objects.len() as u32;
+            self.site_structure += u64::from(stats.site_structure);
+        }
         let objects = ObjectFrame {
             stamp_ns: frame.stamp_ns,
             objects,
@@ -439,6 +477,73 @@ mod tests {
             core.clustering_errors(),
             &BTreeMap::from([("InvalidEps", 3)])
         );
+    }
+
+    /// A frame of flat ground with a solid car-sized block (4.4 x 1.8 x 1.5 m, its top and two
+    /// sides sampled every 0.1 m) centred at `(x, 5)`.
+    fn frame_with_block(stamp_ns: i64, x: f32) -> SyncFrame {
+        let mut f = frame(stamp_ns);
+        let pts = &mut f.clouds[0].xyz_site;
+        for i in 0..=44 {
+            let px = x - 2.2 + i as f32 * 0.1;
+            for j in 0..=18 {
+                pts.push([px, 4.1 + j as f32 * 0.1, 1.5]);
+            }
+            for k in 1..15 {
+                pts.push([px, 4.1, k as f32 * 0.1]);
+            }
+        }
+        for j in 0..=18 {
+            for k in 1..15 {
+                pts.push([x - 2.2, 4.1 + j as f32 * 0.1, k as f32 * 0.1]);
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn a_site_memory_drops_structure_static_in_every_recording_and_nothing_else() {
+        let mut params = DiscoveryParams {
+            window_frames: 1,
+            ..DiscoveryParams::default()
+        };
+        params.site_memory.min_frames = 5;
+        let core = |memory: Option<SiteMemory>| {
+            let mut c = DiscoveryCore::new(
+                params.clone(),
+                vec!["/lidar".to_owned()],
+                50_000_000,
+                "site".into(),
+            )
+            .expect("one sensor");
+            if let Some(m) = memory {
+                c.set_site_memory(m);
+            }
+            c
+        };
+        // Three recordings of a block that never moves.
+        let mut memory = None;
+        for _ in 0..3 {
+            let mut c = core(memory.take());
+            for k in 0..6 {
+                let f = c.discover(frame_with_block(k * 100_000_000, 0.0));
+                assert_eq!(f.msg.objects.len(), 1, "the block is discovered");
+                assert_eq!(f.stats.site_structure, 0, "fewer than 3 recordings");
+            }
+            memory = Some(c.updated_site_memory());
+        }
+        let memory = memory.expect("three recordings");
+        assert_eq!(memory.recordings, 3);
+        // The fourth recording: the block is dropped and counted; a block 3 m away is not.
+        let mut c = core(Some(memory.clone()));
+        let f = c.discover(frame_with_block(0, 0.0));
+        assert!(f.msg.objects.is_empty());
+        assert_eq!((f.stats.site_structure, f.stats.objects), (1, 0));
+        let f = c.discover(frame_with_block(100_000_000, -3.0));
+        assert_eq!(f.msg.objects.len(), 1);
+        assert_eq!(c.site_structure_dropped(), 1);
+        // Too short a recording leaves the memory as it was.
+        assert_eq!(c.updated_site_memory(), memory);
     }
 
     #[test]

@@ -22,7 +22,7 @@ use std::collections::VecDeque;
 use nalgebra::Isometry3;
 use rsu_msgs::sensor_msgs::PointCloud2;
 use rsu_msgs::tf2_msgs::TFMessage;
-use rsu_perception::discovery::{BoxSource, DiscoveryParams, PriorParams, SyncFrame};
+use rsu_perception::discovery::{BoxSource, DiscoveryParams, PriorParams, SiteMemory, SyncFrame};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::sim::SiteDescription;
 use rsu_perception::sync::SyncStats;
@@ -313,6 +313,7 @@ pub struct DiscoveryWorker {
     warmup_max_age_ns: Option<i64>,
     warmup_skipped: u64,
     boxes: Option<(Box<dyn BoxSource>, PriorParams)>,
+    site_memory: Option<SiteMemory>,
 }
 
 impl DiscoveryWorker {
@@ -341,7 +342,21 @@ impl DiscoveryWorker {
             warmup_max_age_ns: None,
             warmup_skipped: 0,
             boxes: None,
+            site_memory: None,
         })
+    }
+
+    /// Objects on what `memory` (of earlier recordings) holds for permanent structure are
+    /// dropped ([`DiscoveryCore::set_site_memory`]).
+    pub fn with_site_memory(mut self, memory: SiteMemory) -> Self {
+        self.site_memory = Some(memory);
+        self
+    }
+
+    /// The site memory with this run added, to save for the next run (`None` before the first
+    /// frame).
+    pub fn updated_site_memory(&self) -> Option<SiteMemory> {
+        self.core.as_ref().map(DiscoveryCore::updated_site_memory)
     }
 
     /// `source: detector`: every frame's objects are `source`'s boxes with their points
@@ -447,10 +462,14 @@ impl DiscoveryWorker {
                 self.max_gap_ns,
                 site_frame.to_owned(),
             );
-            self.core = Some(match self.loaded_ground.take() {
+            let mut core = match self.loaded_ground.take() {
                 Some(ground) => DiscoveryCore::with_ground(p, ground, t, g, s)?,
                 None => DiscoveryCore::new(p, t, g, s)?,
-            });
+            };
+            if let Some(m) = self.site_memory.take() {
+                core.set_site_memory(m);
+            }
+            self.core = Some(core);
         }
         Ok(())
     }

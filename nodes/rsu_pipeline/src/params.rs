@@ -76,6 +76,11 @@ pub struct DiscoveryNodeParams {
     /// exists, and written back (atomically) with what this run learned when the node stops; empty:
     /// none.
     pub ground_model_file: String,
+    /// A site memory file (`site_memory.json` as `rsu label` writes it): loaded at start when it
+    /// exists (objects on what it holds for permanent structure are dropped, by
+    /// `discovery.site_memory`), and written back (atomically) with this run added when the node
+    /// stops; empty: none.
+    pub site_memory_file: String,
     /// Topic of the input's end (rsu_msgs/StreamEnd, latched; `rsu play` publishes it at the end
     /// of a bag), absolute.
     pub sensors_end_topic: String,
@@ -213,6 +218,7 @@ impl Default for DiscoveryNodeParams {
             max_frame_age_ms: 1000.0,
             ground_warmup_frames: 30,
             ground_model_file: String::new(),
+            site_memory_file: String::new(),
             sensors_end_topic: "/rsu/play/end".into(),
             end_topic: "/rsu/discovered/end".into(),
             end_wait_ms: 3000.0,

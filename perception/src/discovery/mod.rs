@@ -16,6 +16,7 @@ mod articulation;
 pub mod modest;
 mod prior;
 mod score;
+pub mod site_memory;
 mod solidity;
 
 use std::borrow::Cow;
@@ -27,6 +28,7 @@ pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
 pub use prior::{BoxPrior, BoxSource, PriorParams};
 pub use score::{ScoreInputs, score};
+pub use site_memory::{SiteMemory, SiteMemoryParams, SiteObservation};
 pub use solidity::{LowestPointMap, SolidityParams};
 
 use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
@@ -78,6 +80,9 @@ pub struct DiscoveryParams {
     pub flow: Option<FlowParams>,
     /// Cutting tractor-trailers into their rigid parts.
     pub articulation: ArticulationParams,
+    /// What a site memory of earlier recordings takes for permanent structure (used where a
+    /// memory is loaded: `rsu label --site-memory`, the node's `site_memory_file`).
+    pub site_memory: SiteMemoryParams,
 }
 
 impl Default for DiscoveryParams {
@@ -98,6 +103,7 @@ impl Default for DiscoveryParams {
             solidity: SolidityParams::default(),
             flow: None,
             articulation: ArticulationParams::default(),
+            site_memory: SiteMemoryParams::default(),
         }
     }
 }
@@ -132,7 +138,10 @@ impl DiscoveryParams {
         }
         self.articulation
             .validate()
-            .map_err(|e| e.under("articulation"))
+            .map_err(|e| e.under("articulation"))?;
+        self.site_memory
+            .validate()
+            .map_err(|e| e.under("site_memory"))
     }
 }
 
@@ -185,6 +194,8 @@ pub struct FrameStats {
     /// The kind of error ([`crate::cluster::ClusterError::kind`]) when the clustering call failed
     /// for this frame, which then yields no objects; `None` when it ran.
     pub clustering_error: Option<&'static str>,
+    /// Objects dropped as site structure by the loaded site memory (not in `objects`).
+    pub site_structure: u32,
 }
 
 /// BEV distance within which a point of an older window frame takes the motion of its nearest

@@ -406,13 +406,11 @@ fn attribute_recall(
             if b.attribute_name.is_empty() {
                 continue;
             }
-            let bucket = out
-                .entry(b.attribute_name.clone())
-                .or_insert(BucketRecall {
-                    n_gt: 0,
-                    n_matched: 0,
-                    recall: 0.0,
-                });
+            let bucket = out.entry(b.attribute_name.clone()).or_insert(BucketRecall {
+                n_gt: 0,
+                n_matched: 0,
+                recall: 0.0,
+            });
             bucket.n_gt += 1;
             if matched.get(*token).is_some_and(|f| f[gi]) {
                 bucket.n_matched += 1;

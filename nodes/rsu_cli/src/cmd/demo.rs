@@ -138,6 +138,7 @@ pub fn run(args: Args) -> anyhow::Result<Vec<Row>> {
             params_file: Vec::new(),
             ground_warmup_frames: None,
             ground_model: None,
+            site_memory: None,
             render: is_default.then(|| render_dir.clone()),
             render_every: (u64::from(sim.frames) / 2).max(1),
             gt: is_default.then(|| gt.clone()),

@@ -27,7 +27,7 @@ use anyhow::{Context as _, bail};
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use rsu_detector::FrameDetector;
 use rsu_perception::discovery::modest::{PpParams, Traversals};
-use rsu_perception::discovery::{PriorParams, SyncFrame};
+use rsu_perception::discovery::{PriorParams, SiteMemory, SyncFrame};
 use rsu_perception::export::frames::{self, Layout};
 use rsu_perception::ground::GroundModel;
 use rsu_perception::labels::{DetectionBox, DetectionFile, VEHICLE};
@@ -121,6 +121,13 @@ pub struct Args {
     /// this bag, and the updated model is written to DIR/ground_model.json.
     #[arg(long)]
     pub ground_model: Option<PathBuf>,
+    /// Start from a site memory saved by earlier runs of the same site (their
+    /// DIR/site_memory.json): objects it holds for permanent structure (static with the same box
+    /// in 3 of every 4 recordings, `discovery.site_memory` of the params files) are dropped. This run is
+    /// added to it and the result written to DIR/site_memory.json (without this flag: a memory of
+    /// this run alone).
+    #[arg(long)]
+    pub site_memory: Option<PathBuf>,
     /// Write bird's-eye PNGs of labeled frames into this directory. With `--method refined` a
     /// frame's labels are known only once every track through it has ended, so its rendered
     /// frames are held (points and all) and drawn after the last frame.
@@ -168,6 +175,8 @@ pub struct Summary {
     pub sync_dropped: BTreeMap<&'static str, u64>,
     /// Frames whose clustering call failed (labeled with no objects), by error kind.
     pub clustering_errors: BTreeMap<&'static str, u64>,
+    /// Objects the loaded site memory dropped as permanent structure.
+    pub site_structure: u64,
 }
 
 impl Summary {
@@ -640,7 +649,10 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     )?;
     let topics = src.placer.topics().to_vec();
     let fixed_frame = src.placer.fixed_frame().to_owned();
-    check_writable(&args.out, &["labels.json", "ground_model.json"])?;
+    check_writable(
+        &args.out,
+        &["labels.json", "ground_model.json", "site_memory.json"],
+    )?;
     let mut export = Vec::new();
     for layout in [Layout::OpenPcdet, Layout::Kitti] {
         if args.format.iter().any(|f| f == layout.name()) {
@@ -670,6 +682,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     };
     let max_gap_ns = (resolved.max_sync_gap_ms * 1e6).round() as i64;
     let params = resolved.discovery;
+    let memory_params = params.site_memory;
     let roi_range_m = params.roi_range_m;
     let loaded_ground = match &args.ground_model {
         Some(p) => {
@@ -695,6 +708,19 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         None => DiscoveryCore::new(params, topics.clone(), max_gap_ns, fixed_frame.clone()),
     }
     .context("discovery parameters")?;
+    if let Some(p) = &args.site_memory {
+        let text = std::fs::read_to_string(p)
+            .with_context(|| format!("reading --site-memory {}", p.display()))?;
+        let m = SiteMemory::from_json(&text)
+            .with_context(|| format!("parsing --site-memory {}", p.display()))?;
+        tracing::info!(
+            recordings = m.recordings,
+            landmarks = m.landmarks.len(),
+            structures = m.structures(&memory_params).len(),
+            "site memory loaded"
+        );
+        core.set_site_memory(m);
+    }
     let mut detector = detector_source(&node_params, args.method)?;
 
     // Passes before labeling: the site's ground model, MODEST's traversals.
@@ -773,6 +799,15 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             json!(node_params.discovery.detector.checkpoint),
         );
         meta.insert("detections_kept".into(), json!(d.boxes_found()));
+    }
+    if let Some(p) = &args.site_memory {
+        meta.insert(
+            "site_memory".into(),
+            json!({
+                "file": p.display().to_string(),
+                "structure_dropped": core.site_structure_dropped(),
+            }),
+        );
     }
     meta.insert("bag".into(), json!(args.bag.display().to_string()));
     meta.insert("fixed_frame".into(), json!(fixed_frame));
@@ -876,6 +911,18 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
             .context("serialising the ground model")?,
     )?;
 
+    let memory = core.updated_site_memory();
+    write_atomic(
+        &args.out.join("site_memory.json"),
+        &memory.to_json().context("serialising the site memory")?,
+    )?;
+    tracing::info!(
+        recordings = memory.recordings,
+        landmarks = memory.landmarks.len(),
+        structures_dropped = core.site_structure_dropped(),
+        "site memory written"
+    );
+
     let dropped_frames = std::mem::take(&mut pass.dropped);
     let mut sorted = pass.times_ms;
     sorted.sort_by(f64::total_cmp);
@@ -916,6 +963,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         .filter(|(_, c)| *c > 0)
         .collect(),
         clustering_errors: core.clustering_errors().clone(),
+        site_structure: core.site_structure_dropped(),
     };
     tracing::info!(
         frames = summary.frames,
