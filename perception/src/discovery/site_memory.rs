@@ -119,6 +119,22 @@ impl StaticBox {
     }
 }
 
+/// The index of the box of `boxes` nearest to `c` within `max_m` among those `free` accepts.
+fn nearest(
+    boxes: &[StaticBox],
+    c: [f64; 2],
+    max_m: f64,
+    free: impl Fn(usize) -> bool,
+) -> Option<usize> {
+    boxes
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (i, b.distance_m(c)))
+        .filter(|&(i, d)| d <= max_m && free(i))
+        .min_by(|a, z| a.1.total_cmp(&z.1))
+        .map(|(i, _)| i)
+}
+
 /// An angle modulo pi in `(-pi/2, pi/2]`.
 fn axis_angle(a: f64) -> f64 {
     let mut r = a.rem_euclid(PI);
@@ -318,16 +334,7 @@ impl SiteMemory {
         let means: Vec<StaticBox> = self.landmarks.iter().map(Landmark::mean).collect();
         let mut taken = vec![false; self.landmarks.len()];
         for b in obs.static_boxes(p) {
-            let best = means
-                .iter()
-                .enumerate()
-                .filter(|(i, m)| !taken[*i] && m.distance_m(b.centre_m) <= p.match_m)
-                .min_by(|a, z| {
-                    a.1.distance_m(b.centre_m)
-                        .total_cmp(&z.1.distance_m(b.centre_m))
-                })
-                .map(|(i, _)| i);
-            match best {
+            match nearest(&means, b.centre_m, p.match_m, |i| !taken[i]) {
                 Some(i) => {
                     taken[i] = true;
                     self.landmarks[i].boxes.push(b);
@@ -380,19 +387,8 @@ impl SiteObservation {
         let mut means: Vec<StaticBox> = self.candidates.iter().map(|c| c.sum.mean()).collect();
         for fb in boxes {
             let b = StaticBox::of(fb);
-            let best = means
-                .iter()
-                .enumerate()
-                .filter(|(i, m)| {
-                    self.candidates[*i].last_frame != frame
-                        && m.distance_m(b.centre_m) <= self.match_m
-                })
-                .min_by(|a, z| {
-                    a.1.distance_m(b.centre_m)
-                        .total_cmp(&z.1.distance_m(b.centre_m))
-                })
-                .map(|(i, _)| i);
-            match best {
+            let free = |i: usize| self.candidates[i].last_frame != frame;
+            match nearest(&means, b.centre_m, self.match_m, free) {
                 Some(i) => {
                     let c = &mut self.candidates[i];
                     c.sum.add(&b);

@@ -357,60 +357,25 @@ const RANGE_BUCKETS_M: [(&str, f64); 3] = [
     ("r>=40m", f64::INFINITY),
 ];
 
-/// BEV recall per bucket of `key(gt box)` (`None`: the box is in no bucket).
-fn bucket_recall(
-    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
-    matched: &BTreeMap<String, Vec<bool>>,
-    buckets: &[(&str, f64)],
-    key: impl Fn(&DetectionBox) -> Option<f64>,
-) -> BTreeMap<String, BucketRecall> {
-    let mut out: BTreeMap<String, BucketRecall> = buckets
-        .iter()
-        .map(|(name, _)| {
-            let empty = BucketRecall {
-                n_gt: 0,
-                n_matched: 0,
-                recall: 0.0,
-            };
-            (name.to_string(), empty)
-        })
-        .collect();
-    for (token, boxes) in gt_kept {
-        for (gi, b) in boxes.iter().enumerate() {
-            let Some(v) = key(b) else { continue };
-            let Some((name, _)) = buckets.iter().find(|(_, upper)| v < *upper) else {
-                continue;
-            };
-            if let Some(bucket) = out.get_mut(*name) {
-                bucket.n_gt += 1;
-                if matched.get(*token).is_some_and(|f| f[gi]) {
-                    bucket.n_matched += 1;
-                }
-            }
-        }
-    }
-    for bucket in out.values_mut() {
-        bucket.recall = fraction(bucket.n_matched, bucket.n_gt);
-    }
-    out
-}
+/// A group of no GT yet.
+const NO_GT: BucketRecall = BucketRecall {
+    n_gt: 0,
+    n_matched: 0,
+    recall: 0.0,
+};
 
-/// Recall of the GT grouped by its attribute name (GT without one is left out).
-fn attribute_recall(
+/// BEV recall per group of the GT (`group(gt box)`; `None`: in no group), starting from `out`
+/// (groups listed even when empty).
+fn grouped_recall(
     gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
     matched: &BTreeMap<String, Vec<bool>>,
+    mut out: BTreeMap<String, BucketRecall>,
+    group: impl Fn(&DetectionBox) -> Option<String>,
 ) -> BTreeMap<String, BucketRecall> {
-    let mut out: BTreeMap<String, BucketRecall> = BTreeMap::new();
     for (token, boxes) in gt_kept {
         for (gi, b) in boxes.iter().enumerate() {
-            if b.attribute_name.is_empty() {
-                continue;
-            }
-            let bucket = out.entry(b.attribute_name.clone()).or_insert(BucketRecall {
-                n_gt: 0,
-                n_matched: 0,
-                recall: 0.0,
-            });
+            let Some(name) = group(b) else { continue };
+            let bucket = out.entry(name).or_insert(NO_GT);
             bucket.n_gt += 1;
             if matched.get(*token).is_some_and(|f| f[gi]) {
                 bucket.n_matched += 1;
@@ -421,6 +386,31 @@ fn attribute_recall(
         bucket.recall = fraction(bucket.n_matched, bucket.n_gt);
     }
     out
+}
+
+/// BEV recall per bucket of `key(gt box)` (`None`: the box is in no bucket).
+fn bucket_recall(
+    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
+    matched: &BTreeMap<String, Vec<bool>>,
+    buckets: &[(&str, f64)],
+    key: impl Fn(&DetectionBox) -> Option<f64>,
+) -> BTreeMap<String, BucketRecall> {
+    let empty = buckets.iter().map(|(name, _)| (name.to_string(), NO_GT));
+    grouped_recall(gt_kept, matched, empty.collect(), |b| {
+        let v = key(b)?;
+        let (name, _) = buckets.iter().find(|(_, upper)| v < *upper)?;
+        Some(name.to_string())
+    })
+}
+
+/// Recall of the GT grouped by its attribute name (GT without one is left out).
+fn attribute_recall(
+    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
+    matched: &BTreeMap<String, Vec<bool>>,
+) -> BTreeMap<String, BucketRecall> {
+    grouped_recall(gt_kept, matched, BTreeMap::new(), |b| {
+        (!b.attribute_name.is_empty()).then(|| b.attribute_name.clone())
+    })
 }
 
 fn check_box(side: &'static str, b: &DetectionBox, index: usize) -> Result<(), EvalError> {
