@@ -23,6 +23,17 @@
         min_length_m: 14.0  # Boxes at most this long are never split, metres (longer than any rigid bus or trailer)
         min_part_m: 2.0  # Each part is at least this long, metres (a tractor unit is about 5 m)
       clusterer: multi_scale  # The clustering scheme
+      completion:  # Partly seen vehicles grown to a car's size where the ground says something stands there (multi-scale, last scale)
+        edge_margin_m: 0.3  # Ground returns within this of the grown box's outline or of the visible box do not count, metres
+        enabled: true  # Complete partly seen vehicles (false: a box too small for the filter is rejected)
+        evidence_radius_m: 6.0  # Radius around the box within which the ground's return density is measured, metres
+        length_m: 4.6  # Length a partial box is grown to, metres (nuScenes' mean car is 4.63 m long)
+        max_ground_share: 0.25  # The grown part is occupied when it holds at most this share of the ground returns predicted for it
+        min_expected_ground: 4.0  # Fewer predicted ground returns in the grown part than this: no evidence, not completed
+        min_points: 15  # Fewest points of a completed cluster
+        min_visible_m: 1.2  # The longer visible side is at least this long, metres (pedestrians and posts are shorter)
+        min_visible_width_m: 0.6  # The shorter visible side is at least this long, metres (a vehicle's roof faces the pole; a wall's top is narrower)
+        width_m: 1.9  # Width a partial box is grown to, metres (nuScenes' mean car is 1.95 m wide)
       filter:  # Vehicle size and point-count bounds
         max_height_m: 4.6  # Largest height above the local ground, metres
         max_length_m: 19.0  # Largest length, metres

@@ -494,6 +494,7 @@ fn work(
             let stamp_ns = f.msg.header.stamp.to_nanos();
             let objects = f.msg.objects.len() as u64;
             let structure = u64::from(f.stats.site_structure);
+            let completed = u64::from(f.stats.completed);
             let detections = detections_of_discovered(&f.msg);
             if publish(&out.discovered, f.msg) {
                 published += 1;
@@ -511,6 +512,9 @@ fn work(
             st.add("objects_out", objects);
             if structure > 0 {
                 st.add("objects_site_structure", structure);
+            }
+            if completed > 0 {
+                st.add("objects_completed", completed);
             }
             st.stage_ms(out.stage, per_frame_ms);
             st.latency_ms(latency_ms);

@@ -13,6 +13,7 @@
 //! Time is an argument (the frame's stamp); nothing here reads a clock.
 
 mod articulation;
+mod completion;
 pub mod modest;
 mod prior;
 mod score;
@@ -20,18 +21,20 @@ pub mod site_memory;
 mod solidity;
 
 use std::borrow::Cow;
+use std::cell::Cell;
 use std::collections::VecDeque;
 use std::sync::Arc;
 
 /// The discoverer's input types, defined in [`crate::sync`] (re-exported here for the old path).
 pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
+pub use completion::{CompletionParams, GroundHits};
 pub use prior::{BoxPrior, BoxSource, PriorParams};
 pub use score::{ScoreInputs, score};
 pub use site_memory::{SiteMemory, SiteMemoryParams, SiteObservation};
 pub use solidity::{LowestPointMap, SolidityParams};
 
-use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, fit_l_shape};
+use crate::boxfit::{DimensionFilter, FittedBox, LShapeParams, Rejection, fit_l_shape};
 use crate::cluster::{DbscanParams, MultiScaleParams, Verdict, dbscan, multi_scale_clusters};
 use crate::flow::{FlowParams, carry_forward, icp_flow, target_velocities};
 use crate::geom::iou::{RotatedBox, bev_intersection_area_m2};
@@ -72,6 +75,9 @@ pub struct DiscoveryParams {
     pub max_object_height_m: f32,
     /// The solidity check (rays must not pass under an object's own surface).
     pub solidity: SolidityParams,
+    /// Partly seen vehicles grown to a car's size where the ground says something stands there
+    /// (multi-scale clustering, at its last scale).
+    pub completion: CompletionParams,
     /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); each point
     /// also takes its velocity from the flow and is deskewed to its frame's stamp (`p - v t` in
     /// BEV, `t` its capture time). `None` aggregates the frames as they are. In a params file: the
@@ -101,6 +107,7 @@ impl Default for DiscoveryParams {
             ground: GroundParams::default(),
             max_object_height_m: 4.8,
             solidity: SolidityParams::default(),
+            completion: CompletionParams::default(),
             flow: None,
             articulation: ArticulationParams::default(),
             site_memory: SiteMemoryParams::default(),
@@ -133,6 +140,9 @@ impl DiscoveryParams {
         self.filter.validate().map_err(|e| e.under("filter"))?;
         self.ground.validate().map_err(|e| e.under("ground"))?;
         self.solidity.validate().map_err(|e| e.under("solidity"))?;
+        self.completion
+            .validate()
+            .map_err(|e| e.under("completion"))?;
         if let Some(flow) = &self.flow {
             flow.validate().map_err(|e| e.under("flow"))?;
         }
@@ -196,6 +206,8 @@ pub struct FrameStats {
     pub clustering_error: Option<&'static str>,
     /// Objects dropped as site structure by the loaded site memory (not in `objects`).
     pub site_structure: u32,
+    /// Objects whose box was completed from a partial view (in `objects`).
+    pub completed: u32,
 }
 
 /// BEV distance within which a point of an older window frame takes the motion of its nearest
@@ -391,6 +403,12 @@ impl Discoverer {
             (&xyz, &sensor, &time_s),
         );
         stats.ground_points = ground_points;
+        let ground_hits =
+            if self.params.completion.enabled && self.params.clusterer == Clusterer::MultiScale {
+                GroundHits::build(&ground_xy(&ground, &xyz))
+            } else {
+                GroundHits::default()
+            };
         mark_see_through(&mut kept, frame, &self.params.solidity);
         stats.flow_failed = !advance_window(&mut self.window, kept, &self.params);
 
@@ -400,9 +418,13 @@ impl Discoverer {
             params: &self.params,
             agg: &agg,
             ground: &ground,
+            ground_hits: &ground_hits,
+            origins: sensor_origins(frame),
+            completed: Cell::new(0),
         };
         let pp = self.traversals.as_deref().map(|t| (t, &self.pp));
         let mut found = find_objects(&judge, pp, &mut stats);
+        stats.completed = judge.completed.get();
         reassemble(&judge, &mut found);
         let objects = discovered_objects(found, &agg, self.window.len() as u32, self.num_sensors);
         stats.objects = objects.len() as u32;
@@ -487,6 +509,31 @@ fn frame_ground<'a>(
             GroundModel::from_single_frame(params.clone(), xyz).unwrap_or_else(|_| model.clone()),
         )
     }
+}
+
+/// The BEV positions of the points of `xyz` that are ground (less than `ground_tolerance_m` above
+/// `ground`).
+fn ground_xy(ground: &GroundModel, xyz: &[[f32; 3]]) -> Vec<[f32; 2]> {
+    let tol = ground.params().ground_tolerance_m;
+    xyz.iter()
+        .filter(|p| ground.height_at(p[0], p[1]).is_some_and(|g| p[2] - g < tol))
+        .map(|p| [p[0], p[1]])
+        .collect()
+}
+
+/// Each sensor's position in the site frame, indexed by sensor index (`None` where unknown).
+fn sensor_origins(frame: &SyncFrame) -> Vec<Option<[f32; 3]>> {
+    let n = frame
+        .clouds
+        .iter()
+        .map(|c| usize::from(c.sensor) + 1)
+        .max()
+        .unwrap_or(0);
+    let mut origins = vec![None; n];
+    for c in &frame.clouds {
+        origins[usize::from(c.sensor)] = c.origin_site;
+    }
+    origins
 }
 
 /// The window frame of the ROI points `(xyz, sensor, time_s)` (site frame, metres; sensor index;
@@ -629,6 +676,12 @@ struct ClusterJudge<'a> {
     agg: &'a Aggregate,
     /// The ground the frame is judged against (the box bottoms).
     ground: &'a GroundModel,
+    /// The current frame's ground returns (partial-view completion's evidence).
+    ground_hits: &'a GroundHits,
+    /// Each sensor's position in the site frame, by sensor index.
+    origins: Vec<Option<[f32; 3]>>,
+    /// Boxes completed from partial views so far.
+    completed: Cell<u32>,
 }
 
 impl ClusterJudge<'_> {
@@ -691,10 +744,45 @@ impl ClusterJudge<'_> {
         self.params.filter.check(&b, idx.len()).is_ok().then_some(b)
     }
 
+    /// The box of a cluster `idx` whose fitted box `b` is too short or too narrow for the filter,
+    /// completed from its partial view ([`completion`]) when the ground bears that out, the
+    /// completed box passes the filter and it overlaps none of the boxes `accepted` so far (a
+    /// fragment left beside a vehicle already found is not a second one). The sensor that saw
+    /// most of its points decides which sides were seen.
+    fn completed(&self, idx: &[u32], b: &FittedBox, accepted: &[Found]) -> Option<FittedBox> {
+        let mut per_sensor = vec![0_u32; self.origins.len()];
+        for &i in idx {
+            if let Some(n) = per_sensor.get_mut(usize::from(self.agg.tag[i as usize].1)) {
+                *n += 1;
+            }
+        }
+        let sensor = (0..per_sensor.len()).max_by_key(|&s| (per_sensor[s], usize::MAX - s))?;
+        let origin = self.origins[sensor]?;
+        let c = completion::complete(
+            b,
+            idx.len(),
+            [f64::from(origin[0]), f64::from(origin[1])],
+            self.ground_hits,
+            &self.params.completion,
+        )?;
+        self.params.filter.check(&c, idx.len()).ok()?;
+        let rc = rotated_of(&c);
+        let clear = accepted.iter().all(|(_, f)| {
+            let rf = rotated_of(f);
+            bev_intersection_area_m2(&rc, &rf)
+                < MERGE_MIN_OVERLAP * rc.bev_area_m2().min(rf.bev_area_m2())
+        });
+        clear.then_some(c)
+    }
+
     /// Judges one cluster: its box when it passes the filter, or its two rigid parts when it is
     /// an articulated vehicle whose parts both do. The split is tried before the filter, since a
-    /// tractor and trailer together may be longer than any rigid vehicle.
-    fn judge(&self, idx: &[u32]) -> (Verdict, Vec<Found>) {
+    /// tractor and trailer together may be longer than any rigid vehicle. With `complete` (the
+    /// last scale of multi-scale clustering, so finer scales' fragments of a larger vehicle get
+    /// their chance to join first), a box rejected only for being too short or too narrow is
+    /// completed from its partial view where the ground bears that out and no box `accepted`
+    /// so far is in the way ([`Self::completed`]).
+    fn judge(&self, idx: &[u32], complete: bool, accepted: &[Found]) -> (Verdict, Vec<Found>) {
         let b = match self.fit_box(idx) {
             Ok(b) => b,
             Err(verdict) => return (verdict, Vec::new()),
@@ -706,6 +794,19 @@ impl ClusterJudge<'_> {
         }
         match self.params.filter.check(&b, idx.len()) {
             Ok(()) => (Verdict::Accept, vec![(idx.to_vec(), b)]),
+            Err(Rejection::TooShort | Rejection::TooNarrow)
+                if complete
+                    && b.length_m <= self.params.filter.max_length_m
+                    && b.width_m <= self.params.filter.max_width_m =>
+            {
+                match self.completed(idx, &b, accepted) {
+                    Some(c) => {
+                        self.completed.set(self.completed.get() + 1);
+                        (Verdict::Accept, vec![(idx.to_vec(), c)])
+                    }
+                    None => (Verdict::Retry, Vec::new()),
+                }
+            }
             Err(_) => (Verdict::Retry, Vec::new()),
         }
     }
@@ -727,9 +828,10 @@ fn find_objects(
     match params.clusterer {
         Clusterer::MultiScale => {
             let mut clusters = 0_u32;
-            let res = multi_scale_clusters(agg, None, &params.multi_scale, |idx, _| {
+            let last_scale = params.multi_scale.scales.len().saturating_sub(1);
+            let res = multi_scale_clusters(agg, None, &params.multi_scale, |idx, scale| {
                 clusters += 1;
-                let (verdict, parts) = judge.judge(idx);
+                let (verdict, parts) = judge.judge(idx, scale == last_scale, &found);
                 found.extend(parts);
                 verdict
             });
@@ -751,7 +853,7 @@ fn find_objects(
                             continue;
                         }
                     }
-                    found.extend(judge.judge(&m).1);
+                    found.extend(judge.judge(&m, false, &[]).1);
                 }
             }
             Err(e) => stats.clustering_error = Some(e.kind()),

@@ -404,3 +404,83 @@ fn box_priors_take_the_non_ground_points_inside_them() {
     assert!(car_score > 0.85, "{car_score}");
     assert!(objs[0].score < 0.5 * car_score, "{}", objs[0].score);
 }
+
+/// A frame seen from a sensor at `(-40, 0)`: ground (about 6 returns per m²) everywhere but under
+/// a car along +x whose rear is at x = 10 (its 4.5 m footprint hidden), of which only the rear
+/// 1.6 m returned (roof and rear face), and a 1.3 m x 0.5 m post-like thing at (10, 8) with the
+/// ground around it seen.
+fn partial_car_and_post(rng: &mut u64) -> SyncFrame {
+    let g = -0.3_f32;
+    let hidden = |x: f32, y: f32| (10.0..14.5).contains(&x) && y.abs() < 0.95;
+    let post = |x: f32, y: f32| (x - 10.0).abs() < 0.65 && (y - 8.0).abs() < 0.25;
+    let mut pts = Vec::new();
+    for _ in 0..40_000 {
+        let (x, y) = (lcg(rng) * 80.0 - 40.0, lcg(rng) * 80.0 - 40.0);
+        if !hidden(x, y) && !post(x, y) {
+            pts.push([x, y, g + (lcg(rng) - 0.5) * 0.03]);
+        }
+    }
+    let mut u = 0.0_f32;
+    while u <= 1.6 {
+        let mut v = -0.95_f32;
+        while v <= 0.95 {
+            pts.push([10.0 + u, v, g + 1.5]);
+            v += 0.15;
+        }
+        u += 0.15;
+    }
+    let mut v = -0.95_f32;
+    while v <= 0.95 {
+        let mut z = 0.4_f32;
+        while z <= 1.5 {
+            pts.push([10.0, v, g + z]);
+            z += 0.15;
+        }
+        v += 0.15;
+    }
+    let mut u = -0.65_f32;
+    while u <= 0.65 {
+        let mut z = 0.2_f32;
+        while z <= 1.7 {
+            pts.push([10.0 + u, 8.0 - 0.25, g + z]);
+            z += 0.15;
+        }
+        u += 0.15;
+    }
+    let mut f = frame(1, pts);
+    f.clouds[0].origin_site = Some([-40.0, 0.0, 7.0]);
+    f
+}
+
+#[test]
+fn a_partly_seen_car_is_completed_away_from_the_sensor_and_a_post_is_not() {
+    let mut rng = SEED;
+    let f = partial_car_and_post(&mut rng);
+    let mut d = Discoverer::new(DiscoveryParams::default(), 1).unwrap();
+    let (objs, stats) = d.process(&f);
+    assert_eq!(objs.len(), 1, "the car only: {objs:#?}");
+    assert_eq!(stats.completed, 1, "{stats:?}");
+    let o = &objs[0].fitted;
+    let p = CompletionParams::default();
+    assert!((o.length_m - p.length_m).abs() < 1e-6, "{o:?}");
+    assert!(o.yaw.abs() < 0.05, "along x: {o:?}");
+    // The measured rear face stays where it was; the box grows away from the sensor.
+    let rear = o.centre[0] - o.length_m / 2.0;
+    assert!((rear - 10.0).abs() < 0.1, "rear at {rear}: {o:?}");
+    assert!(o.centre[1].abs() < 0.1, "{o:?}");
+
+    // Off: the part is too short for the filter, nothing is found.
+    let off = DiscoveryParams {
+        completion: CompletionParams {
+            enabled: false,
+            ..p
+        },
+        ..DiscoveryParams::default()
+    };
+    let mut rng = SEED;
+    let (objs, stats) = Discoverer::new(off, 1)
+        .unwrap()
+        .process(&partial_car_and_post(&mut rng));
+    assert!(objs.is_empty(), "{objs:#?}");
+    assert_eq!(stats.completed, 0);
+}

@@ -434,6 +434,8 @@ struct Pass<'a> {
     deferred: Vec<(PathBuf, SyncFrame, String)>,
     /// Frames a stage after discovery refused, by reason.
     dropped: BTreeMap<String, u64>,
+    /// Discovered objects whose box was completed from a partial view.
+    completed: u64,
 }
 
 /// Warnings logged per reason a frame is dropped; the rest are counted in the summary only.
@@ -443,6 +445,7 @@ impl Pass<'_> {
     /// Labels one discovered frame; `t` is when its discovery started.
     fn frame(&mut self, f: DiscoveredFrame, t: Instant) -> anyhow::Result<()> {
         let stamp_ns = f.frame.stamp_ns;
+        self.completed += u64::from(f.stats.completed);
         let b = match self.after.frame(&f, &mut self.labels) {
             Ok(b) => b,
             Err(e) => {
@@ -755,6 +758,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
         bar: progress_bar(args.quiet, expected, args.method),
         deferred: Vec::new(),
         dropped: BTreeMap::new(),
+        completed: 0,
     };
     let bag_error = src.for_each_input(|input| {
         for frame in core.assemble(input)? {
@@ -780,6 +784,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     pass.labels.sort();
     pass.render_deferred()?;
     let frames = pass.frames;
+    let completed = pass.completed;
     let damage = src.reader.damage();
     let bag_damage: Vec<String> = damage.items.iter().map(ToString::to_string).collect();
     if let Some(e) = &bag_error {
@@ -792,6 +797,8 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
     let mut labels = pass.labels;
     let meta = labels.meta_mut();
     meta.insert("method".into(), json!(args.method.name()));
+    // Discovered objects (before tracking) whose box was grown from a partial view.
+    meta.insert("partial_views_completed".into(), json!(completed));
     if let Some((d, _)) = &detector {
         meta.insert("source".into(), json!(Source::Detector.name()));
         meta.insert(
