@@ -32,7 +32,7 @@
         min_expected_ground: 4.0  # Fewer predicted ground returns in the grown part than this: no evidence, not completed
         min_points: 15  # Fewest points of a completed cluster
         min_visible_m: 1.2  # The longer visible side is at least this long, metres (pedestrians and posts are shorter)
-        min_visible_width_m: 0.6  # The shorter visible side is at least this long, metres (a vehicle's roof faces the pole; a wall's top is narrower)
+        min_visible_width_m: 1.0  # The shorter visible side is at least this long, metres (a vehicle's roof faces the pole; a wall's top is narrower)
         width_m: 1.9  # Width a partial box is grown to, metres (nuScenes' mean car is 1.95 m wide)
       filter:  # Vehicle size and point-count bounds
         max_height_m: 4.6  # Largest height above the local ground, metres

@@ -65,7 +65,7 @@ impl Default for CompletionParams {
             length_m: 4.6,
             width_m: 1.9,
             min_visible_m: 1.2,
-            min_visible_width_m: 0.6,
+            min_visible_width_m: 1.0,
             min_points: 15,
             edge_margin_m: 0.3,
             evidence_radius_m: 6.0,
