@@ -361,14 +361,19 @@ mod tests {
         GroundHits::build(&pts)
     }
 
-    fn car_at(x: f64, y: f64) -> RotatedBox {
+    /// A BEV rectangle `l` x `w` along x centred at `(x, y)`.
+    fn rect(x: f64, y: f64, l: f64, w: f64) -> RotatedBox {
         RotatedBox {
             center_m: [x, y, 0.75],
-            length_m: 4.5,
-            width_m: 1.9,
+            length_m: l,
+            width_m: w,
             height_m: 1.5,
             yaw_rad: 0.0,
         }
+    }
+
+    fn car_at(x: f64, y: f64) -> RotatedBox {
+        rect(x, y, 4.5, 1.9)
     }
 
     #[test]
@@ -395,14 +400,7 @@ mod tests {
     fn a_wall_top_is_not_completed_into_its_shadow() {
         // A 0.3 m wide, 2 m long wall piece along x; the sensor at -y sees its face and the
         // ground beyond it is in its shadow, just as behind a car.
-        let shadow = RotatedBox {
-            center_m: [0.0, 2.0, 1.0],
-            length_m: 2.0,
-            width_m: 4.3,
-            height_m: 2.0,
-            yaw_rad: 0.0,
-        };
-        let hits = ground_except(&[shadow]);
+        let hits = ground_except(&[rect(0.0, 2.0, 2.0, 4.3)]);
         let visible = boxed([0.0, 0.0], 2.0, 0.3, 0.0);
         let p = CompletionParams::default();
         assert_eq!(complete(&visible, 60, [0.0, -20.0], &hits, &p), None);
@@ -416,17 +414,14 @@ mod tests {
 
     #[test]
     fn a_post_or_pedestrian_over_open_ground_is_not_completed() {
-        // Something 1.5 m x 0.6 m whose surroundings the sensor sees: ground all around.
-        let thin = RotatedBox {
-            center_m: [0.0, 0.0, 0.75],
-            length_m: 1.5,
-            width_m: 0.6,
-            height_m: 1.5,
-            yaw_rad: 0.0,
-        };
-        let hits = ground_except(&[thin]);
+        // Something 1.5 m x 0.6 m whose surroundings the sensor sees: ground all around. The
+        // width guard is off, so the ground's evidence alone must reject it.
+        let hits = ground_except(&[rect(0.0, 0.0, 1.5, 0.6)]);
         let visible = boxed([0.0, 0.0], 1.5, 0.6, 0.0);
-        let p = CompletionParams::default();
+        let p = CompletionParams {
+            min_visible_width_m: 0.0,
+            ..CompletionParams::default()
+        };
         assert_eq!(complete(&visible, 40, [-30.0, 5.0], &hits, &p), None);
     }
 
