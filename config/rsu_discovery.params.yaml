@@ -67,6 +67,14 @@
         eps_m: 1.0  # DBSCAN radius on the scaled cloud, metres (effective radius at scale `s`: `eps_m / s`)
         min_points: 5  # Minimum neighbourhood size for a core point (the point itself included), at every scale
         scales: [2.0, 1.0, 0.5]  # Scales in the order they are run, large to small (each finite and > 0)
+      open_footprint:  # Boxes under which the rays reach the ground where a body would stop them are not vehicles' (multi-scale)
+        clearance_m: 0.6  # Largest under-body clearance of the vehicles checked, metres (rays below it reach the ground near the edges)
+        edge_margin_m: 0.3  # Ground returns within this of the box's outline do not count, metres
+        enabled: true  # Reject boxes under which the ground is seen (false: no check)
+        evidence_radius_m: 6.0  # Radius around the box within which the ground's return density is measured, metres
+        max_ground_share: 0.75  # Rejected above this share of the returns predicted deeper under it than the clearance allows (open ground: about 1)
+        max_length_m: 7.0  # Boxes longer than this are not checked (high-floored trucks and trailers), metres
+        min_expected_ground: 10.0  # Fewer returns predicted there than this: no evidence, kept
       roi_range_m: 60.0  # Region of interest: BEV distance from the site origin, metres
       single_scale:  # Single-scale DBSCAN parameters (baselines)
         eps_m: 0.7  # Neighbourhood radius on the original coordinates at scale 1, metres (inclusive: `d <= e...

@@ -98,6 +98,8 @@ pub struct GroundHits {
     /// `start[c]..start[c + 1]` indexes `xy` for cell `c` (row-major in x).
     start: Vec<u32>,
     xy: Vec<[f32; 2]>,
+    /// The sensor index of each hit, as `xy` (0 where built without sensors).
+    sensor: Vec<u8>,
 }
 
 /// Grid cell side of [`GroundHits`], metres.
@@ -106,6 +108,12 @@ const HIT_CELL_M: f32 = 1.0;
 impl GroundHits {
     /// The grid of `points` (BEV positions, metres). Extents beyond 4 M cells give an empty grid.
     pub fn build(points: &[[f32; 2]]) -> Self {
+        Self::build_with_sensors(points, &[])
+    }
+
+    /// The grid of `points` (BEV positions, metres) seen by the sensors `sensor` (indices, as
+    /// `points`; every hit is sensor 0's when it is shorter).
+    pub fn build_with_sensors(points: &[[f32; 2]], sensor: &[u8]) -> Self {
         if points.is_empty() {
             return Self::default();
         }
@@ -135,9 +143,11 @@ impl GroundHits {
         }
         let mut fill = start.clone();
         let mut xy = vec![[0.0; 2]; points.len()];
-        for p in points {
+        let mut sensors = vec![0; points.len()];
+        for (i, p) in points.iter().enumerate() {
             let c = cell(p);
             xy[fill[c] as usize] = *p;
+            sensors[fill[c] as usize] = sensor.get(i).copied().unwrap_or(0);
             fill[c] += 1;
         }
         Self {
@@ -146,11 +156,23 @@ impl GroundHits {
             ny,
             start,
             xy,
+            sensor: sensors,
         }
     }
 
     /// Calls `f` with every hit within `radius` of `(x, y)`.
     fn for_each_within(&self, x: f64, y: f64, radius: f64, mut f: impl FnMut(f64, f64)) {
+        self.for_each_hit_within(x, y, radius, |x, y, _| f(x, y));
+    }
+
+    /// Calls `f` with every hit within `radius` of `(x, y)` and the index of its sensor.
+    pub(super) fn for_each_hit_within(
+        &self,
+        x: f64,
+        y: f64,
+        radius: f64,
+        mut f: impl FnMut(f64, f64, u8),
+    ) {
         if self.xy.is_empty() {
             return;
         }
@@ -170,10 +192,11 @@ impl GroundHits {
         for ix in x0..=x1 {
             for iy in y0..=y1 {
                 let c = ix * self.ny + iy;
-                for p in &self.xy[self.start[c] as usize..self.start[c + 1] as usize] {
+                let hits = self.start[c] as usize..self.start[c + 1] as usize;
+                for (p, &s) in self.xy[hits.clone()].iter().zip(&self.sensor[hits]) {
                     let (dx, dy) = (f64::from(p[0]) - x, f64::from(p[1]) - y);
                     if dx * dx + dy * dy <= r2 {
-                        f(f64::from(p[0]), f64::from(p[1]));
+                        f(f64::from(p[0]), f64::from(p[1]), s);
                     }
                 }
             }
@@ -183,7 +206,7 @@ impl GroundHits {
 
 /// A BEV rectangle's test for containment, grown (or shrunk, when negative) by `margin` on every
 /// side.
-fn contains(b: &RotatedBox, margin: f64, x: f64, y: f64) -> bool {
+pub(super) fn contains(b: &RotatedBox, margin: f64, x: f64, y: f64) -> bool {
     let (s, c) = b.yaw_rad.sin_cos();
     let (dx, dy) = (x - b.center_m[0], y - b.center_m[1]);
     let u = dx * c + dy * s;
@@ -192,7 +215,7 @@ fn contains(b: &RotatedBox, margin: f64, x: f64, y: f64) -> bool {
 }
 
 /// `b` grown (or shrunk) by `margin` on every side, no extent below zero.
-fn grown(b: &RotatedBox, margin: f64) -> RotatedBox {
+pub(super) fn grown(b: &RotatedBox, margin: f64) -> RotatedBox {
     RotatedBox {
         length_m: (b.length_m + 2.0 * margin).max(0.0),
         width_m: (b.width_m + 2.0 * margin).max(0.0),
@@ -332,10 +355,10 @@ pub fn complete(
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    fn boxed(centre: [f64; 2], l: f64, w: f64, yaw: f64) -> FittedBox {
+    pub(in crate::discovery) fn boxed(centre: [f64; 2], l: f64, w: f64, yaw: f64) -> FittedBox {
         FittedBox {
             centre: [centre[0], centre[1], 0.75],
             length_m: l,
@@ -349,10 +372,19 @@ mod tests {
     /// Ground returns on a 0.25 m lattice over `[-15, 15]^2`, except inside `hidden` (BEV
     /// rectangles the sensor cannot see the ground in).
     fn ground_except(hidden: &[RotatedBox]) -> GroundHits {
+        ground_lattice_except(hidden, 0.25)
+    }
+
+    /// Ground returns on a lattice of pitch `step` over `[-15, 15]^2`, except inside `hidden`.
+    pub(in crate::discovery) fn ground_lattice_except(
+        hidden: &[RotatedBox],
+        step: f64,
+    ) -> GroundHits {
+        let n = (30.0 / step).round() as u32;
         let mut pts = Vec::new();
-        for i in 0..=120 {
-            for j in 0..=120 {
-                let (x, y) = (-15.0 + 0.25 * f64::from(i), -15.0 + 0.25 * f64::from(j));
+        for i in 0..=n {
+            for j in 0..=n {
+                let (x, y) = (-15.0 + step * f64::from(i), -15.0 + step * f64::from(j));
                 if !hidden.iter().any(|h| contains(h, 0.0, x, y)) {
                     pts.push([x as f32, y as f32]);
                 }
@@ -362,7 +394,7 @@ mod tests {
     }
 
     /// A BEV rectangle `l` x `w` along x centred at `(x, y)`.
-    fn rect(x: f64, y: f64, l: f64, w: f64) -> RotatedBox {
+    pub(in crate::discovery) fn rect(x: f64, y: f64, l: f64, w: f64) -> RotatedBox {
         RotatedBox {
             center_m: [x, y, 0.75],
             length_m: l,

@@ -14,6 +14,7 @@
 
 mod articulation;
 mod completion;
+mod footprint;
 pub mod modest;
 mod prior;
 mod score;
@@ -29,6 +30,7 @@ use std::sync::Arc;
 pub use crate::sync::{SensorCloud, SyncFrame};
 pub use articulation::{ArticulationParams, end_to_end, split_articulated};
 pub use completion::{CompletionParams, GroundHits};
+pub use footprint::FootprintParams;
 pub use prior::{BoxPrior, BoxSource, PriorParams};
 pub use score::{ScoreInputs, score};
 pub use site_memory::{SiteMemory, SiteMemoryParams, SiteObservation};
@@ -78,6 +80,9 @@ pub struct DiscoveryParams {
     /// Partly seen vehicles grown to a car's size where the ground says something stands there
     /// (multi-scale clustering, at its last scale).
     pub completion: CompletionParams,
+    /// Boxes under which the rays reach the ground where a body would stop them are not
+    /// vehicles' (multi-scale clustering).
+    pub open_footprint: FootprintParams,
     /// Scene flow aligning the earlier window frames onto the current one (ICP-Flow); each point
     /// also takes its velocity from the flow and is deskewed to its frame's stamp (`p - v t` in
     /// BEV, `t` its capture time). `None` aggregates the frames as they are. In a params file: the
@@ -108,6 +113,7 @@ impl Default for DiscoveryParams {
             max_object_height_m: 4.8,
             solidity: SolidityParams::default(),
             completion: CompletionParams::default(),
+            open_footprint: FootprintParams::default(),
             flow: None,
             articulation: ArticulationParams::default(),
             site_memory: SiteMemoryParams::default(),
@@ -143,6 +149,9 @@ impl DiscoveryParams {
         self.completion
             .validate()
             .map_err(|e| e.under("completion"))?;
+        self.open_footprint
+            .validate()
+            .map_err(|e| e.under("open_footprint"))?;
         if let Some(flow) = &self.flow {
             flow.validate().map_err(|e| e.under("flow"))?;
         }
@@ -208,6 +217,9 @@ pub struct FrameStats {
     pub site_structure: u32,
     /// Objects whose box was completed from a partial view (in `objects`).
     pub completed: u32,
+    /// Clusters whose box passed the filter but showed the ground beneath it (the open-footprint
+    /// check; a cluster judged at several scales counts at each).
+    pub open_footprints: u32,
 }
 
 /// BEV distance within which a point of an older window frame takes the motion of its nearest
@@ -396,19 +408,20 @@ impl Discoverer {
         self.ground.update(&xyz);
         stats.learned_ground = self.ground.is_learned();
         let ground = frame_ground(&self.ground, &self.params.ground, &xyz);
-        let (mut kept, ground_points) = non_ground_points(
+        let (mut kept, (ground_xy, ground_sensor)) = non_ground_points(
             &ground,
             self.params.max_object_height_m,
             frame.stamp_ns,
             (&xyz, &sensor, &time_s),
         );
-        stats.ground_points = ground_points;
-        let ground_hits =
-            if self.params.completion.enabled && self.params.clusterer == Clusterer::MultiScale {
-                GroundHits::build(&ground_xy(&ground, &xyz))
-            } else {
-                GroundHits::default()
-            };
+        stats.ground_points = ground_xy.len() as u32;
+        let ground_hits = if (self.params.completion.enabled || self.params.open_footprint.enabled)
+            && self.params.clusterer == Clusterer::MultiScale
+        {
+            GroundHits::build_with_sensors(&ground_xy, &ground_sensor)
+        } else {
+            GroundHits::default()
+        };
         mark_see_through(&mut kept, frame, &self.params.solidity);
         stats.flow_failed = !advance_window(&mut self.window, kept, &self.params);
 
@@ -421,10 +434,12 @@ impl Discoverer {
             ground_hits: &ground_hits,
             origins: sensor_origins(frame),
             completed: Cell::new(0),
+            open_footprints: Cell::new(0),
         };
         let pp = self.traversals.as_deref().map(|t| (t, &self.pp));
         let mut found = find_objects(&judge, pp, &mut stats);
         stats.completed = judge.completed.get();
+        stats.open_footprints = judge.open_footprints.get();
         reassemble(&judge, &mut found);
         let objects = discovered_objects(found, &agg, self.window.len() as u32, self.num_sensors);
         stats.objects = objects.len() as u32;
@@ -511,16 +526,6 @@ fn frame_ground<'a>(
     }
 }
 
-/// The BEV positions of the points of `xyz` that are ground (less than `ground_tolerance_m` above
-/// `ground`).
-fn ground_xy(ground: &GroundModel, xyz: &[[f32; 3]]) -> Vec<[f32; 2]> {
-    let tol = ground.params().ground_tolerance_m;
-    xyz.iter()
-        .filter(|p| ground.height_at(p[0], p[1]).is_some_and(|g| p[2] - g < tol))
-        .map(|p| [p[0], p[1]])
-        .collect()
-}
-
 /// Each sensor's position in the site frame, indexed by sensor index (`None` where unknown).
 fn sensor_origins(frame: &SyncFrame) -> Vec<Option<[f32; 3]>> {
     let n = frame
@@ -539,16 +544,16 @@ fn sensor_origins(frame: &SyncFrame) -> Vec<Option<[f32; 3]>> {
 /// The window frame of the ROI points `(xyz, sensor, time_s)` (site frame, metres; sensor index;
 /// capture time after `stamp_ns`, seconds) at least `ground_tolerance_m` above `ground` and at
 /// most `max_object_height_m` above it (tree crowns and facades above are ignored), and the
-/// count of ground points (less than `ground_tolerance_m` above it). Points where the ground is
-/// unknown are neither.
+/// BEV positions and sensor indices of the ground points (less than `ground_tolerance_m` above
+/// it). Points where the ground is unknown are neither.
 fn non_ground_points(
     ground: &GroundModel,
     max_object_height_m: f32,
     stamp_ns: i64,
     (xyz, sensor, time_s): (&[[f32; 3]], &[u8], &[f32]),
-) -> (WindowFrame, u32) {
+) -> (WindowFrame, (Vec<[f32; 2]>, Vec<u8>)) {
     let tol = ground.params().ground_tolerance_m;
-    let mut ground_points = 0;
+    let (mut ground_xy, mut ground_sensor) = (Vec::new(), Vec::new());
     let mut kept = WindowFrame {
         stamp_ns,
         xyz: Vec::new(),
@@ -563,14 +568,15 @@ fn non_ground_points(
         };
         let dz = p[2] - g;
         if dz < tol {
-            ground_points += 1;
+            ground_xy.push([p[0], p[1]]);
+            ground_sensor.push(*s);
         } else if dz <= max_object_height_m {
             kept.xyz.push(*p);
             kept.sensor.push(*s);
             kept.time_s.push(*t);
         }
     }
-    (kept, ground_points)
+    (kept, (ground_xy, ground_sensor))
 }
 
 /// The solidity check's per-point marks on `kept` (`not_solid`): points a ray of their own
@@ -682,6 +688,8 @@ struct ClusterJudge<'a> {
     origins: Vec<Option<[f32; 3]>>,
     /// Boxes completed from partial views so far.
     completed: Cell<u32>,
+    /// Boxes rejected by the open-footprint check so far.
+    open_footprints: Cell<u32>,
 }
 
 impl ClusterJudge<'_> {
@@ -793,6 +801,17 @@ impl ClusterJudge<'_> {
             return (Verdict::Accept, vec![(a, ba), (c, bc)]);
         }
         match self.params.filter.check(&b, idx.len()) {
+            Ok(())
+                if footprint::open_beneath(
+                    &b,
+                    self.ground_hits,
+                    &self.origins,
+                    &self.params.open_footprint,
+                ) =>
+            {
+                self.open_footprints.set(self.open_footprints.get() + 1);
+                (Verdict::Retry, Vec::new())
+            }
             Ok(()) => (Verdict::Accept, vec![(idx.to_vec(), b)]),
             Err(Rejection::TooShort | Rejection::TooNarrow)
                 if complete

@@ -26,6 +26,14 @@ fn scene(boxes: &[(f32, f32, f32, f32, f32, f32)], rng: &mut u64) -> Vec<[f32; 3
             pts.push([x, y, g + (lcg(rng) - 0.5) * 0.03]);
         }
     }
+    push_box_surfaces(&mut pts, boxes);
+    pts
+}
+
+/// The top and two sides of each box `(x, y, l, w, h, yaw)` on ground at z = -0.3 as seen from a
+/// pole, sampled at ~0.1 m, appended to `pts`.
+fn push_box_surfaces(pts: &mut Vec<[f32; 3]>, boxes: &[(f32, f32, f32, f32, f32, f32)]) {
+    let g = -0.3_f32;
     for &(bx, by, l, w, h, yaw) in boxes {
         let (s, c) = yaw.sin_cos();
         let at = |u: f32, v: f32, z: f32| [bx + u * c - v * s, by + u * s + v * c, g + z];
@@ -53,7 +61,6 @@ fn scene(boxes: &[(f32, f32, f32, f32, f32, f32)], rng: &mut u64) -> Vec<[f32; 3
             v += 0.12;
         }
     }
-    pts
 }
 
 fn frame(stamp_ns: i64, pts: Vec<[f32; 3]>) -> SyncFrame {
@@ -483,4 +490,68 @@ fn a_partly_seen_car_is_completed_away_from_the_sensor_and_a_post_is_not() {
         .process(&partial_car_and_post(&mut rng));
     assert!(objs.is_empty(), "{objs:#?}");
     assert_eq!(stats.completed, 0);
+}
+
+/// A frame seen from a sensor at `(-30, 6)`, 7.3 m above the ground (about 9 returns per m²):
+/// ground everywhere but under a car at (10, 0), and a railing round a 4.5 m x 1.6 m planter at
+/// (-10, 8) (rails from 0.7 to 1.2 m up) with the ground inside it seen.
+fn car_and_railing(rng: &mut u64) -> SyncFrame {
+    let g = -0.3_f32;
+    let under_car = |x: f32, y: f32| (x - 10.0).abs() < 2.25 && y.abs() < 0.9;
+    let mut pts = Vec::new();
+    for _ in 0..60_000 {
+        let (x, y) = (lcg(rng) * 80.0 - 40.0, lcg(rng) * 80.0 - 40.0);
+        if !under_car(x, y) {
+            pts.push([x, y, g + (lcg(rng) - 0.5) * 0.03]);
+        }
+    }
+    push_box_surfaces(&mut pts, &[(10.0, 0.0, 4.5, 1.8, 1.5, 0.0)]);
+    let mut rail = |x: f32, y: f32| {
+        let mut z = 0.7_f32;
+        while z <= 1.2 {
+            pts.push([x, y, g + z]);
+            z += 0.12;
+        }
+    };
+    let mut u = -2.25_f32;
+    while u <= 2.25 {
+        rail(-10.0 + u, 7.2);
+        rail(-10.0 + u, 8.8);
+        u += 0.12;
+    }
+    let mut v = -0.8_f32;
+    while v <= 0.8 {
+        rail(-12.25, 8.0 + v);
+        rail(-7.75, 8.0 + v);
+        v += 0.12;
+    }
+    let mut f = frame(1, pts);
+    f.clouds[0].origin_site = Some([-30.0, 6.0, 7.0]);
+    f
+}
+
+#[test]
+fn a_railing_over_open_ground_is_not_a_vehicle_and_a_car_is() {
+    let mut rng = SEED;
+    let mut d = Discoverer::new(DiscoveryParams::default(), 1).unwrap();
+    let (objs, stats) = d.process(&car_and_railing(&mut rng));
+    assert_eq!(objs.len(), 1, "the car only: {objs:#?}");
+    let c = objs[0].fitted.centre;
+    assert!((c[0] - 10.0).abs() < 0.3 && c[1].abs() < 0.3, "{c:?}");
+    assert!(stats.open_footprints >= 1, "{stats:?}");
+
+    // Off: the railing's box passes the dimension filter.
+    let off = DiscoveryParams {
+        open_footprint: FootprintParams {
+            enabled: false,
+            ..FootprintParams::default()
+        },
+        ..DiscoveryParams::default()
+    };
+    let mut rng = SEED;
+    let (objs, stats) = Discoverer::new(off, 1)
+        .unwrap()
+        .process(&car_and_railing(&mut rng));
+    assert_eq!(objs.len(), 2, "{objs:#?}");
+    assert_eq!(stats.open_footprints, 0);
 }
