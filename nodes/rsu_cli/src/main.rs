@@ -39,7 +39,8 @@ enum Command {
     /// named in the log and left out with their ground truth), 1 on an error.
     Import(cmd::import::Args),
     /// Train the BEV vehicle detector on bags and their labels (from `rsu label`): writes a
-    /// checkpoint directory (model.safetensors, checkpoint.json, loss.png); resumes one.
+    /// checkpoint directory (model.safetensors, optimizer.bpk, checkpoint.json, loss.png);
+    /// resumes one.
     Train(cmd::train::Args),
     /// Run a detector checkpoint on a bag: writes DIR/labels.json (the format `rsu label` writes).
     ///

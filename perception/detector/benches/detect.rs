@@ -57,6 +57,7 @@ fn manifest(g: GridSpec) -> Manifest {
         history: Vec::new(),
         calibration: None,
         initialized_from: None,
+        optimizer_steps: None,
     }
 }
 

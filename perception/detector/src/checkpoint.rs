@@ -1,10 +1,18 @@
 //! A checkpoint: a directory with the weights (`model.safetensors`, readable by any SafeTensors
-//! tool) and `checkpoint.json` (what the net is, what it was trained on, how far, its curves).
-//! Both are written to a temporary name and renamed, weights first, so an interrupted save
-//! leaves the previous complete checkpoint.
+//! tool), `checkpoint.json` (what the net is, what it was trained on, how far, its curves) and,
+//! written by training, Adam's state (`optimizer.bpk`, burn's burnpack format: the moments of
+//! every parameter and the step count), so a resumed run continues the optimisation where it
+//! stopped rather than with fresh moments. Each is written to a temporary name and renamed,
+//! the manifest last.
+//!
+//! Adam's state is keyed by parameter id, which SafeTensors does not store: every net this crate
+//! trains or loads has its parameters numbered 1, 2, ... in module order
+//! ([`canonical_param_ids`]), so the ids of a reloaded net are those the state was saved with.
 
 use std::path::{Path, PathBuf};
 
+use burn::module::{ModuleMapper, Param, ParamId};
+use burn::optim::ModuleOptimizer;
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
@@ -17,6 +25,7 @@ use crate::model::{ModelConfig, Net};
 pub const FORMAT: &str = "rsu-detector/1";
 const WEIGHTS: &str = "model.safetensors";
 const MANIFEST: &str = "checkpoint.json";
+const OPTIMIZER: &str = "optimizer.bpk";
 
 /// What went wrong with a checkpoint.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +49,14 @@ pub enum CheckpointError {
     /// The weights do not fit the network the manifest describes.
     #[error("{path}: weights do not match the network: {reason}")]
     Weights {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The optimizer's state could not be written or read.
+    #[error("{path}: optimizer state: {reason}")]
+    Optimizer {
         /// The file.
         path: PathBuf,
         /// Why.
@@ -127,6 +144,11 @@ pub struct Manifest {
     /// round warm-started from the one before, fine-tuning), `None` for random weights.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub initialized_from: Option<String>,
+    /// The optimizer steps `optimizer.bpk` holds Adam's state after; a run resumed at exactly
+    /// that many steps continues from it, any other starts fresh moments. `None`: no state
+    /// saved (a checkpoint written before the state was, or by [`save`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimizer_steps: Option<usize>,
 }
 
 impl Manifest {
@@ -160,13 +182,62 @@ impl Manifest {
     }
 }
 
+/// `path`'s I/O error mapper.
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + use<> {
+    let path = path.to_path_buf();
+    move |source| CheckpointError::Io { path, source }
+}
+
 /// Writes the weights and the manifest into `dir` (created if needed).
 pub fn save(dir: &Path, net: &Net, manifest: &Manifest) -> Result<(), CheckpointError> {
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| CheckpointError::Io { path, source }
-    };
     std::fs::create_dir_all(dir).map_err(io(dir))?;
+    write_weights(dir, net)?;
+    write_manifest(dir, manifest)
+}
+
+/// Writes the weights, Adam's state `optim` and the manifest (its `optimizer_steps` set to its
+/// `steps_done`) into `dir` (created if needed): a checkpoint a resumed run continues exactly.
+pub fn save_training(
+    dir: &Path,
+    net: &Net,
+    optim: &ModuleOptimizer,
+    manifest: &mut Manifest,
+) -> Result<(), CheckpointError> {
+    std::fs::create_dir_all(dir).map_err(io(dir))?;
+    write_weights(dir, net)?;
+    let tmp = dir.join("optimizer.bpk.tmp");
+    optim.save(&tmp).map_err(|e| CheckpointError::Optimizer {
+        path: tmp.clone(),
+        reason: e.to_string(),
+    })?;
+    let path = dir.join(OPTIMIZER);
+    std::fs::rename(&tmp, &path).map_err(io(&path))?;
+    manifest.optimizer_steps = Some(manifest.steps_done);
+    write_manifest(dir, manifest)
+}
+
+/// Adam's state saved in `dir` when `manifest` (read from `dir`) says it is after exactly its
+/// `steps_done` steps, else `None` (no state saved, or from another point of the run). The net
+/// it applies to must have [`canonical_param_ids`].
+pub fn saved_optimizer(
+    dir: &Path,
+    manifest: &Manifest,
+    fresh: ModuleOptimizer,
+) -> Result<Option<ModuleOptimizer>, CheckpointError> {
+    let path = dir.join(OPTIMIZER);
+    if manifest.optimizer_steps != Some(manifest.steps_done) || !path.is_file() {
+        return Ok(None);
+    }
+    fresh
+        .load(&path)
+        .map(Some)
+        .map_err(|e| CheckpointError::Optimizer {
+            path,
+            reason: e.to_string(),
+        })
+}
+
+fn write_weights(dir: &Path, net: &Net) -> Result<(), CheckpointError> {
     let tmp = dir.join("model.safetensors.tmp");
     let mut store = SafetensorsStore::from_file(&tmp).overwrite(true);
     net.save_into(&mut store)
@@ -175,7 +246,10 @@ pub fn save(dir: &Path, net: &Net, manifest: &Manifest) -> Result<(), Checkpoint
             reason: format!("{e:?}"),
         })?;
     let weights = dir.join(WEIGHTS);
-    std::fs::rename(&tmp, &weights).map_err(io(&weights))?;
+    std::fs::rename(&tmp, &weights).map_err(io(&weights))
+}
+
+fn write_manifest(dir: &Path, manifest: &Manifest) -> Result<(), CheckpointError> {
     let text = serde_json::to_string_pretty(manifest).map_err(|e| CheckpointError::Manifest {
         path: dir.join(MANIFEST),
         reason: e.to_string(),
@@ -184,6 +258,20 @@ pub fn save(dir: &Path, net: &Net, manifest: &Manifest) -> Result<(), Checkpoint
     std::fs::write(&tmp, text).map_err(io(&tmp))?;
     let path = dir.join(MANIFEST);
     std::fs::rename(&tmp, &path).map_err(io(&path))
+}
+
+/// Numbers `net`'s parameters 1, 2, ... in module order: the ids Adam's saved state is keyed by
+/// (SafeTensors keeps names, not ids; a net built or loaded anew draws fresh ones).
+pub fn canonical_param_ids(net: Net) -> Net {
+    struct Numbering(u64);
+    impl ModuleMapper for Numbering {
+        fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            self.0 += 1;
+            param.id = ParamId::from(self.0);
+            param
+        }
+    }
+    net.map(&mut Numbering(0))
 }
 
 /// Loads a checkpoint's network onto `device` with its manifest.
@@ -204,6 +292,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Net, Manifest), CheckpointEr
             path: path.clone(),
             reason: format!("{e:?}"),
         })?;
+    let net = canonical_param_ids(net);
     if !applied.errors.is_empty() || !applied.missing.is_empty() || !applied.unused.is_empty() {
         return Err(CheckpointError::Weights {
             path,

@@ -1,5 +1,6 @@
 //! Training: seeded shuffles, grid flips, Adam with a warm-up and a cosine decay, a validation
-//! loss per epoch, a checkpoint after every epoch (so a stopped run resumes from the last one).
+//! loss per epoch, a checkpoint after every epoch (so a stopped run resumes from the last one,
+//! Adam's moments included).
 
 use std::path::Path;
 use std::time::Instant;
@@ -111,7 +112,7 @@ pub fn evaluate_loss(net: &Net, manifest: &Manifest, samples: &[Sample], device:
 /// `manifest.epochs_planned`, saving the checkpoint in `dir` after every epoch. `progress` is
 /// called after every step. Returns the trained net.
 pub fn train(
-    mut net: Net,
+    net: Net,
     manifest: &mut Manifest,
     dir: &Path,
     samples: &[Sample],
@@ -123,8 +124,11 @@ pub fn train(
     let bs = cfg.batch_size.max(1);
     let steps_per_epoch = samples.len().div_ceil(bs);
     let total_steps = steps_per_epoch * manifest.epochs_planned;
-    // Adam's moments are not in the checkpoint: a resumed run starts them afresh.
-    let mut optim = AdamConfig::new().init();
+    // A run resumed from the checkpoint in `dir` continues Adam's moments from where it stopped;
+    // any other (a new run, one started from another checkpoint's weights) starts them afresh.
+    let mut net = checkpoint::canonical_param_ids(net);
+    let mut optim = checkpoint::saved_optimizer(dir, manifest, AdamConfig::new().init())?
+        .unwrap_or_else(|| AdamConfig::new().init());
     for epoch in manifest.epochs_done + 1..=manifest.epochs_planned {
         let started = Instant::now();
         // The epoch's own seed: a resumed run shuffles and flips as the uninterrupted one.
@@ -180,7 +184,7 @@ pub fn train(
         if epoch == manifest.epochs_planned {
             manifest.calibration = calibrate(&plain, manifest, val, &plain_device);
         }
-        checkpoint::save(dir, &net, manifest)?;
+        checkpoint::save_training(dir, &net, &optim, manifest)?;
     }
     Ok(net)
 }

@@ -1,12 +1,15 @@
 //! The detector learns: on synthetic scenes (box-shaped point clusters on a flat ground), a
-//! small net trained for a few hundred steps finds held-out boxes, and a saved checkpoint gives
-//! the same detections after loading.
+//! small net trained for a few hundred steps finds held-out boxes, a saved checkpoint gives
+//! the same detections after loading, and a run resumed from its checkpoint trains as the
+//! uninterrupted one.
 
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::prelude::Tensor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rsu_detector::{
     BevEncoder, DecodeOptions, Detector, FORMAT, GridSpec, Manifest, ModelConfig, Net, Sample,
-    TrainBox, TrainConfig, cpu, train,
+    TrainBox, TrainConfig, cpu, load, train,
 };
 
 const SEED: u64 = 7;
@@ -91,6 +94,7 @@ fn manifest(epochs: usize) -> Manifest {
         history: Vec::new(),
         calibration: None,
         initialized_from: None,
+        optimizer_steps: None,
     }
 }
 
@@ -193,5 +197,79 @@ fn a_checkpoint_with_other_weights_is_refused_by_name() {
     assert!(
         e.to_string().contains("not an rsu detector checkpoint"),
         "{e}"
+    );
+}
+
+/// Every float parameter of `net`, in module order.
+fn weights(net: &Net) -> Vec<f32> {
+    struct Collect(Vec<f32>);
+    impl ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.extend(
+                param
+                    .val()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .expect("f32 weights"),
+            );
+        }
+    }
+    let mut c = Collect(Vec::new());
+    net.visit(&mut c);
+    c.0
+}
+
+fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+#[test]
+fn a_resumed_run_continues_adams_moments() {
+    let mut rng = ChaCha8Rng::seed_from_u64(SEED);
+    let train_set = samples(16, &mut rng);
+    let device = cpu().autodiff();
+    // One set of initial weights for every run. Eight steps in all, inside the 50-step warm-up,
+    // so the learning rate does not depend on how many epochs a run plans.
+    let init = tempfile::tempdir().expect("tempdir");
+    let m = manifest(2);
+    rsu_detector::save(init.path(), &Net::new(&m.model, &device), &m).expect("save");
+    let run = |dir: &std::path::Path, from: &std::path::Path, epochs: usize| {
+        let (net, mut m) = load(from, &device).expect("load");
+        m.epochs_planned = epochs;
+        let net = train(net, &mut m, dir, &train_set, &[], &device, |_| {}).expect("train");
+        (weights(&net), m)
+    };
+
+    // Two epochs at once.
+    let whole = tempfile::tempdir().expect("tempdir");
+    let (straight, _) = run(whole.path(), init.path(), 2);
+    // One epoch, then the run resumed from its checkpoint for the second.
+    let split = tempfile::tempdir().expect("tempdir");
+    let (_, first) = run(split.path(), init.path(), 1);
+    assert_eq!(first.optimizer_steps, Some(4), "{first:?}");
+    assert!(split.path().join("optimizer.bpk").is_file());
+    let (resumed, m) = run(split.path(), split.path(), 2);
+    assert_eq!((m.epochs_done, m.steps_done), (2, 8));
+    // The same without the saved state: the moments start afresh and the weights differ.
+    let lost = tempfile::tempdir().expect("tempdir");
+    run(lost.path(), init.path(), 1);
+    std::fs::remove_file(lost.path().join("optimizer.bpk")).expect("rm");
+    let (fresh, _) = run(lost.path(), lost.path(), 2);
+
+    let (kept, reset) = (
+        max_abs_diff(&straight, &resumed),
+        max_abs_diff(&straight, &fresh),
+    );
+    eprintln!(
+        "largest weight difference from the uninterrupted run: resumed {kept:e}, fresh moments {reset:e}"
+    );
+    assert!(kept < 1e-5, "resumed run differs by {kept}");
+    assert!(
+        reset > 100.0 * kept.max(1e-7),
+        "fresh moments differ by {reset} only"
     );
 }

@@ -214,6 +214,7 @@ pub fn run(args: Args) -> anyhow::Result<Manifest> {
             history: Vec::new(),
             calibration: None,
             initialized_from: args.init.as_ref().map(|p| p.display().to_string()),
+            optimizer_steps: None,
         };
         (net, m)
     };
