@@ -146,6 +146,7 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
     }
 
     let mut report = Vec::new();
+    let mut default_method = serde_json::Value::Null;
     for method in ["refined", "multiscale"] {
         let out = dir.path().join(method);
         rsu(
@@ -182,6 +183,9 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
             assert!(top < 0.1, "one-frame tracklets are scored down: {top}");
         }
         let v = eval(&bins, &tum.join("gt.json"), &out.join("labels.json"));
+        if method == "refined" {
+            default_method = v.clone();
+        }
         report.push(format!(
             "{method:<10} GT {} pred {}  recall BEV0.3 {:.2}  precision {:.2}  false boxes/frame {:.2}\n           by points: {}\n           by range:  {}",
             v["n_gt"],
@@ -196,5 +200,32 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
     eprintln!(
         "TUMTraf S110 real frames ({frames}; {checked} vehicle boxes checked against their point counts), within 50 m:\n{}",
         report.join("\n")
+    );
+
+    // What the default method reaches on these frames, held as a floor so a change that loses
+    // it fails here (issue 16's targets, not met yet: 80 % of the vehicles with >= 50 points,
+    // at most 1 false box per frame).
+    let (matched, labeled) = ["50<=pts<150", "pts>=150"]
+        .iter()
+        .map(|k| &default_method["recall_bev_iou03_by_points"][k])
+        .fold((0, 0), |(m, n), b| {
+            (
+                m + b["n_matched"].as_u64().unwrap_or(0),
+                n + b["n_gt"].as_u64().unwrap_or(0),
+            )
+        });
+    let false_boxes = default_method["false_boxes_bev_iou03_per_frame"]
+        .as_f64()
+        .unwrap_or(f64::INFINITY);
+    eprintln!(
+        "default method: {matched} of {labeled} vehicles with >= 50 points found (target 80 %), {false_boxes:.2} false boxes per frame (target <= 1)"
+    );
+    assert!(
+        labeled > 0 && 4 * matched >= 3 * labeled,
+        "{matched} of {labeled} vehicles with >= 50 points found (was 3 of 4)"
+    );
+    assert!(
+        false_boxes <= 2.0,
+        "{false_boxes} false boxes per frame (was 2)"
     );
 }
