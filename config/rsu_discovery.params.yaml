@@ -96,7 +96,7 @@
         present_share: 0.6  # An object is static in a recording when found at one place in this share of its frames
       window_frames: 1  # Frames aggregated: the current one plus `window_frames - 1` earlier ones
     end_topic: /rsu/discovered/end  # Topic the end of this node's output is announced on (rsu_msgs/StreamEnd), absolute
-    end_wait_ms: 3000.0  # After the input's end, how long to wait for counted clouds still missing, ms
+    end_wait_ms: 3000.0  # After the input's end, and after each cloud still coming in, how long to wait for counted clouds still missing, ms
     fixed_frame: ""  # The fixed (site) frame the objects are given in; empty: the root of the /tf_static tree
     ground_model_file: ""  # Ground model file: loaded at start if present, written back at stop; empty: none
     ground_warmup_frames: 30  # Frames the ground model learns from before discovery starts (skipped with a loaded model)

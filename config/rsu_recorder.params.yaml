@@ -6,7 +6,7 @@
 #   rsu label --bag BAG --out DIR --params-file config/rsu_recorder.params.yaml
 /**:
   ros__parameters:
-    end_wait_ms: 3000.0  # After the input's end, how long to wait for counted frames still missing, ms
+    end_wait_ms: 3000.0  # After the input's end, and after each frame still coming in, how long to wait for counted frames still missing, ms
     exit_on_end: false  # Stop once the input has ended and the labels are written (a replay)
     flush_every_frames: 50  # Rewrite labels.json (settled frames, atomically) every this many input frames
     formats: [nuscenes]  # Written beside labels.json at the input's end: nuscenes, nuscenes-tracking, openlabel (openpcdet/kitti need the clouds: rsu label)

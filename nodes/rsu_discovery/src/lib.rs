@@ -199,6 +199,10 @@ pub async fn run(mut s: Started<DiscoveryNodeParams>) -> anyhow::Result<ExitCode
         tokio::select! {
             Some((i, r)) = cloud_stream.next() => match r {
                 Ok((cloud, _info)) => {
+                    if let Some((_, deadline)) = &mut pending_end {
+                        // Clouds are still coming in: the wait counts from the last of them.
+                        *deadline = Instant::now() + end_wait;
+                    }
                     let t0 = Instant::now();
                     let frames = intake.push(i, cloud);
                     let ms = t0.elapsed().as_secs_f64() * 1e3;

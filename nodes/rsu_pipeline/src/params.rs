@@ -87,8 +87,9 @@ pub struct DiscoveryNodeParams {
     /// Topic this node announces the end of its own output on (rsu_msgs/StreamEnd, latched), once
     /// its input has ended and every frame is out, absolute.
     pub end_topic: String,
-    /// After the input's end, how long to wait for clouds it counted that have not arrived yet,
-    /// milliseconds, in [0, 60000].
+    /// After the input's end, and after each cloud that still comes in (a receive task behind the
+    /// player), how long to wait for clouds it counted that have not arrived yet, milliseconds, in
+    /// [0, 60000].
     pub end_wait_ms: f64,
 }
 
@@ -284,8 +285,8 @@ pub struct RecorderNodeParams {
     /// Rewrite `labels.json` (atomically, the frames no open tracklet can still change) after
     /// this many input frames, in [1, 100000].
     pub flush_every_frames: u32,
-    /// After the input's end, how long to wait for frames it counted that have not arrived yet,
-    /// milliseconds, in [0, 60000].
+    /// After the input's end, and after each frame that still comes in, how long to wait for frames
+    /// it counted that have not arrived yet, milliseconds, in [0, 60000].
     pub end_wait_ms: f64,
     /// Output formats written beside `labels.json` at the input's end (and at a stop), through the
     /// writers `rsu label --format` uses: `nuscenes` (labels.json only), `nuscenes-tracking`

@@ -253,6 +253,10 @@ pub async fn run(mut s: Started<RecorderNodeParams>) -> anyhow::Result<ExitCode>
             Some(r) = stream.next() => match r {
                 Ok((msg, _)) => {
                     received += 1;
+                    if let Some((_, deadline)) = &mut pending_end {
+                        // Frames are still coming in: the wait counts from the last of them.
+                        *deadline = Instant::now() + end_wait;
+                    }
                     stats.add("frames_in", 1);
                     let t0 = Instant::now();
                     tokio::task::block_in_place(|| rec.push(&msg, &mut stats));
