@@ -63,6 +63,13 @@
         truncate_m: 0.4  # Residuals above this get no weight, metres (default 0.4)
       resolve_pose: true  # Whether the pose is re-solved by least squares (false: the ICP-propagated pose)
       score_length_scale: 10.0  # Matched detections at which the length term of the score reaches 63 %
+      shape_heading:  # Offline: tracks whose heading is not resolved from motion face the way their body's shape says (the cabin nearer the rear)
+        cabin_band_m: 0.3  # The cabin: points within this of the body's 95th-percentile height, metres
+        enabled: true  # Whether the heading from shape is used
+        max_length_m: 6.0  # Boxes longer than this are not judged (buses, trucks), metres
+        min_length_m: 3.5  # Boxes shorter than this are not judged (a partly seen body), metres
+        min_margin_m: 0.25  # The gap in front of the cabin must exceed the one behind it by this for a direction, metres
+        min_points: 30  # Fewest aggregate points inside the box above the ground
       short_tracklet_score_factor: 0.1  # Score factor of short tracklets' labels (offline), 0..1; above 0 unconfirmed tracks are labeled too; 0: dropped
       stationary_speed_mps: 0.3  # Frames slower than this are stationary (a run of them gets one pose) and their labels `...
       traffic_context: true  # Tracks whose heading is not resolved from motion take their direction from the traffic ...

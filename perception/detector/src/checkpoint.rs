@@ -216,25 +216,22 @@ pub fn save_training(
     write_manifest(dir, manifest)
 }
 
-/// Adam's state saved in `dir` when `manifest` (read from `dir`) says it is after exactly its
-/// `steps_done` steps, else `None` (no state saved, or from another point of the run). The net
-/// it applies to must have [`canonical_param_ids`].
-pub fn saved_optimizer(
+/// `fresh` with Adam's state saved in `dir` loaded into it when `manifest` (read from `dir`) says
+/// that state is after exactly its `steps_done` steps; else `fresh` as it is (no state saved, or
+/// from another point of the run). The net it applies to must have [`canonical_param_ids`].
+pub fn resume_optimizer(
     dir: &Path,
     manifest: &Manifest,
     fresh: ModuleOptimizer,
-) -> Result<Option<ModuleOptimizer>, CheckpointError> {
+) -> Result<ModuleOptimizer, CheckpointError> {
     let path = dir.join(OPTIMIZER);
     if manifest.optimizer_steps != Some(manifest.steps_done) || !path.is_file() {
-        return Ok(None);
+        return Ok(fresh);
     }
-    fresh
-        .load(&path)
-        .map(Some)
-        .map_err(|e| CheckpointError::Optimizer {
-            path,
-            reason: e.to_string(),
-        })
+    fresh.load(&path).map_err(|e| CheckpointError::Optimizer {
+        path,
+        reason: e.to_string(),
+    })
 }
 
 fn write_weights(dir: &Path, net: &Net) -> Result<(), CheckpointError> {

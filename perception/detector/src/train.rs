@@ -127,8 +127,7 @@ pub fn train(
     // A run resumed from the checkpoint in `dir` continues Adam's moments from where it stopped;
     // any other (a new run, one started from another checkpoint's weights) starts them afresh.
     let mut net = checkpoint::canonical_param_ids(net);
-    let mut optim = checkpoint::saved_optimizer(dir, manifest, AdamConfig::new().init())?
-        .unwrap_or_else(|| AdamConfig::new().init());
+    let mut optim = checkpoint::resume_optimizer(dir, manifest, AdamConfig::new().init())?;
     for epoch in manifest.epochs_done + 1..=manifest.epochs_planned {
         let started = Instant::now();
         // The epoch's own seed: a resumed run shuffles and flips as the uninterrupted one.

@@ -8,10 +8,11 @@
 //!   ─► ICP (BEV: x, y, yaw) of every instance to the largest one ─► aggregate (voxel grid)
 //!   ─► L-shape fit of the aggregate: ONE (l, w, h) ─► per instance: pose from the ICP transform,
 //!      re-solved with the size fixed ─► velocity from a robust line through the refined
-//!      centres (outlying centres pulled onto it) ─► heading from sustained motion ─► stationary
-//!      stretches: one pose ─► coasting frames interpolated ─► score, motion attribute
-//! all tracklets ─► the tracklets that never move: direction (and stopped / parked) from the
-//!      traffic of the others (TrafficField)
+//!      centres (outlying centres pulled onto it) ─► heading from sustained motion, else from the
+//!      body's shape when it says (shape_heading) ─► stationary stretches: one pose ─► coasting
+//!      frames interpolated ─► score, motion attribute
+//! all tracklets ─► the tracklets that never move: direction (unless their shape gave it and they
+//!      stand beside the lanes) and stopped / parked from the traffic of the others (TrafficField)
 //! ```
 //!
 //! Two flavours:
@@ -33,6 +34,7 @@ mod offline;
 mod online;
 mod pipeline;
 pub mod pose;
+pub mod shape_heading;
 mod theil_sen;
 mod traffic;
 
@@ -45,6 +47,7 @@ pub use pipeline::{
     labels_file, run_sequence, track_box,
 };
 pub use pose::{PoseFit, PoseParams, fit_fixed_size_pose};
+pub use shape_heading::{ShapeHeadingParams, cabin_offset};
 pub use traffic::TrafficField;
 
 use crate::discovery::DiscoveredObject;
@@ -206,6 +209,10 @@ pub struct RefineParams {
     /// the resolved ones beside them, and are `vehicle.stopped` when they stand in a running lane
     /// ([`TrafficField`]): offline from the whole recording, online from the frames so far.
     pub traffic_context: bool,
+    /// Offline, tracks whose heading is not resolved from motion face the way their body's shape
+    /// says when it says so clearly (the cabin nearer the rear: [`shape_heading`]); the traffic
+    /// context then only turns them when they stand in a running lane (a queue).
+    pub shape_heading: ShapeHeadingParams,
     /// Whether coasting frames (no detection) between two matched ones are interpolated offline.
     pub fill_coasting: bool,
     /// Score factor of interpolated boxes, 0..1.
@@ -254,6 +261,7 @@ impl Default for RefineParams {
             stationary_speed_mps: 0.3,
             min_stationary_frames: 3,
             traffic_context: true,
+            shape_heading: ShapeHeadingParams::default(),
             fill_coasting: true,
             interpolated_score_factor: 0.8,
             score_length_scale: 10.0,
@@ -276,6 +284,9 @@ impl RefineParams {
             .validate()
             .map_err(|e| e.under("online_icp"))?;
         self.pose.validate().map_err(|e| e.under("pose"))?;
+        self.shape_heading
+            .validate()
+            .map_err(|e| e.under("shape_heading"))?;
         self.online_pose
             .validate()
             .map_err(|e| e.under("online_pose"))?;
@@ -586,6 +597,9 @@ pub struct RefinedTrack {
     /// Whether the heading is resolved from the object's own sustained motion (else it is only
     /// known modulo pi, or from the traffic beside it: [`TrafficField`]).
     pub heading_resolved: bool,
+    /// Whether a heading not resolved from motion was taken from the body's shape
+    /// ([`RefineParams::shape_heading`]).
+    pub heading_from_shape: bool,
     /// One box per frame, in stamp order.
     pub boxes: Vec<RefinedBox>,
 }

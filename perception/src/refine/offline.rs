@@ -13,6 +13,7 @@ use super::instances::{
     Instance, InstanceBounds, OwnExtents, bev_target, heights_of, instance_box_pose,
 };
 use super::pose::fit_fixed_size_pose;
+use super::shape_heading::cabin_offset;
 use super::theil_sen::theil_sen_xy;
 use super::traffic::TrafficField;
 use super::{
@@ -154,6 +155,9 @@ struct Slot {
 /// 9. [`interpolate_coasting`]: poses of the coasting entries;
 /// 10. [`refined_track`]: the score and the boxes.
 ///
+/// Between 7 and 8, a tracklet whose heading is not resolved faces the way its shape says
+/// ([`face_by_shape`]) when it says so.
+///
 /// `Ok(None)` when the tracklet has no matched detection or no box fits its aggregate.
 fn refine_tracklet(
     t: &Tracklet,
@@ -174,12 +178,21 @@ fn refine_tracklet(
         centred_velocities(&mut slots, half_window, params.trajectory_outlier_m);
     }
     let heading = orient_headings(&mut slots, params);
+    let from_shape = !heading.resolved
+        && params.shape_heading.enabled
+        && face_by_shape(
+            &mut slots,
+            &instances[reference].1,
+            &alignment,
+            &fitted,
+            params,
+        );
     merge_stationary_runs(&mut slots, &instances, size_lwh_m, params);
     if params.fill_coasting {
         interpolate_coasting(&mut slots);
     }
     Ok(Some(refined_track(
-        t, &slots, &alignment, size_lwh_m, heading, params,
+        t, &slots, &alignment, size_lwh_m, heading, from_shape, params,
     )))
 }
 
@@ -575,6 +588,42 @@ fn orient_headings(slots: &mut [Slot], params: &RefineParams) -> Heading {
     }
 }
 
+/// Step 7b, for a tracklet whose heading is not resolved from motion: when the aggregate's shape
+/// in the fitted box says which end is the front ([`cabin_offset`] at least `min_margin_m` either
+/// way), every posed slot is turned to face it (by pi where needed) and `true` is returned; else
+/// nothing changes. The aggregate in the fitted box, not each view in its own pose: a partly seen
+/// view's re-solved pose can slide along the body and put the box's ends off the body's.
+fn face_by_shape(
+    slots: &mut [Slot],
+    reference: &Instance,
+    alignment: &Alignment,
+    fitted: &AggregateBox,
+    params: &RefineParams,
+) -> bool {
+    // The aggregate is in the reference instance's object frame; the box's frame from there.
+    let box_from_object = fitted.from_box.inverse();
+    let in_box = alignment.aggregate.iter().map(|p| {
+        let q = box_from_object.apply([f64::from(p[0]), f64::from(p[1])]);
+        [q[0], q[1], f64::from(p[2])]
+    });
+    let Some(offset) = cabin_offset(in_box, fitted.size_lwh_m, &params.shape_heading) else {
+        return false;
+    };
+    if offset.abs() < params.shape_heading.min_margin_m {
+        return false;
+    }
+    let box_x = reference.site_from_object.compose(&fitted.from_box).yaw_rad;
+    let facing = if offset > 0.0 {
+        box_x
+    } else {
+        box_x + std::f64::consts::PI
+    };
+    for pose in slots.iter_mut().filter_map(|s| s.pose.as_mut()) {
+        pose.yaw_rad = align_yaw(pose.yaw_rad, facing);
+    }
+    true
+}
+
 /// The maximal runs of consecutive slots slower than `stationary_speed_mps`, in order.
 fn stationary_runs(slots: &[Slot], stationary_speed_mps: f64) -> Vec<Range<usize>> {
     let stationary: Vec<bool> = slots
@@ -720,6 +769,7 @@ fn refined_track(
     alignment: &Alignment,
     size_lwh_m: [f64; 3],
     heading: Heading,
+    heading_from_shape: bool,
     params: &RefineParams,
 ) -> RefinedTrack {
     let instances = alignment.aligned.len();
@@ -761,6 +811,7 @@ fn refined_track(
     RefinedTrack {
         track_id: t.id,
         heading_resolved: heading.resolved,
+        heading_from_shape,
         size_lwh_m,
         score,
         aggregate_points: alignment.aggregate.len(),

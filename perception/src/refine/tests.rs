@@ -37,6 +37,38 @@ fn car(rng: &mut ChaCha8Rng, x: f64, y: f64, yaw: f64, box_offset_m: f64) -> Dis
     for i in 0..20 {
         local.push([-1.0 + 0.1 * i as f64, 0.0, 1.5]);
     }
+    object_of(&local, x, y, yaw, box_offset_m)
+}
+
+/// A car shaped as cars are, facing +x in its frame at `(x, y, yaw)`: a bonnet 0.9 m high over
+/// its front 1.4 m, the cabin 1.5 m high over the next 2.3 m, the boot 1.0 m high over the last
+/// 0.8 m; its near side (y = -0.9) every 10 cm in rows 0.3 m apart up to the top, and the top
+/// across its width, with 1 cm noise.
+fn shaped_car(rng: &mut ChaCha8Rng, x: f64, y: f64, yaw: f64) -> DiscoveredObject {
+    let mut local = Vec::new();
+    let mut n = || rng.gen_range(-0.01..0.01);
+    for i in 0..=45 {
+        let s = -2.25 + 0.1 * i as f64;
+        let top = if s > 0.85 {
+            0.9
+        } else if s > -1.45 {
+            1.5
+        } else {
+            1.0
+        };
+        for k in 1..(top / 0.3_f64).round() as usize {
+            local.push([s, -0.9 + n(), 0.3 * k as f64]);
+        }
+        for j in 0..=6 {
+            local.push([s, -0.9 + 0.3 * j as f64, top + n()]);
+        }
+    }
+    object_of(&local, x, y, yaw, 0.0)
+}
+
+/// The discovered object of `local` points (car frame) of a 4.5 x 1.8 x 1.5 m car at `(x, y,
+/// yaw)`, its detection box off by `box_offset_m` along x.
+fn object_of(local: &[[f64; 3]], x: f64, y: f64, yaw: f64, box_offset_m: f64) -> DiscoveredObject {
     let site_from_car = Pose2::new(x, y, yaw);
     let points: Vec<[f32; 3]> = local
         .iter()
@@ -1044,6 +1076,72 @@ fn a_parked_car_faces_with_the_traffic_beside_it_streamed_as_batch() {
         "{:?}",
         alone.boxes[0]
     );
+}
+
+#[test]
+fn a_parked_car_faces_the_way_its_shape_says_against_the_traffic_beside_it() {
+    // The scene above, with the parked car shaped (bonnet, cabin, boot) and facing +x, against
+    // the traffic beside it (which drives along -x after the mirroring).
+    let mut rng = ChaCha8Rng::seed_from_u64(NOISE_SEED + 3);
+    let mut frames = passing_cars(60);
+    for f in &mut frames {
+        for o in &mut f.objects {
+            for p in &mut o.points {
+                p[0] = -p[0];
+            }
+            o.fitted.centre[0] = -o.fitted.centre[0];
+        }
+        f.objects.push(shaped_car(&mut rng, 4.0, -3.5, 0.0));
+    }
+    let tracker = TrackerParams::default();
+    let tracklets = batch_tracker_tracklets(&frames, tracker);
+    let parked_yaws = |refine: &RefineParams| -> (bool, Vec<f64>) {
+        let tracks = refine_offline(&tracklets, &frames, refine).unwrap();
+        let parked: Vec<&RefinedTrack> = tracks.iter().filter(|t| !t.heading_resolved).collect();
+        assert_eq!(parked.len(), 1, "{tracks:?}");
+        let t = parked[0];
+        assert_eq!(t.boxes.len(), 60);
+        (
+            t.heading_from_shape,
+            t.boxes.iter().map(|b| b.yaw_rad).collect(),
+        )
+    };
+    let refine = RefineParams::default();
+    let (from_shape, yaws) = parked_yaws(&refine);
+    assert!(from_shape);
+    for y in yaws {
+        assert!(wrap_pi(y).abs() < 0.1, "faces +x as its shape says: {y}");
+    }
+    // Without the shape the traffic beside it turns it round.
+    let (from_shape, yaws) = parked_yaws(&RefineParams {
+        shape_heading: ShapeHeadingParams {
+            enabled: false,
+            ..refine.shape_heading
+        },
+        ..refine
+    });
+    assert!(!from_shape);
+    for y in yaws {
+        assert!(
+            wrap_pi(y - std::f64::consts::PI).abs() < 0.1,
+            "faces with the traffic: {y}"
+        );
+    }
+    // Put the other way round, the shape turns it to -x.
+    for f in &mut frames {
+        let o = f.objects.last_mut().unwrap();
+        *o = shaped_car(&mut rng, 4.0, -3.5, std::f64::consts::PI);
+    }
+    let tracklets = batch_tracker_tracklets(&frames, tracker);
+    let tracks = refine_offline(&tracklets, &frames, &refine).unwrap();
+    let parked = tracks.iter().find(|t| !t.heading_resolved).unwrap();
+    assert!(parked.heading_from_shape);
+    for b in &parked.boxes {
+        assert!(
+            wrap_pi(b.yaw_rad - std::f64::consts::PI).abs() < 0.1,
+            "{b:?}"
+        );
+    }
 }
 
 /// The refined tracks of a streaming offline [`Labeler`] over `frames`, by track id, and the most

@@ -9,8 +9,12 @@
 //! faces the way its lane flows), and labels it `vehicle.stopped` when it stands where traffic
 //! flows the same way (in a running lane, not a parking lane).
 //!
-//! Limits: a vehicle parked against the traffic beside it comes out reversed, and a queue whose
-//! lane carried no moving traffic during the recording stays `vehicle.parked`.
+//! Offline, a tracklet whose body's shape said which way it faces (`RefinedTrack::
+//! heading_from_shape`) keeps that direction unless it stands in a running lane.
+//!
+//! Limits: a vehicle parked against the traffic beside it comes out reversed unless its shape
+//! says otherwise, and a queue whose lane carried no moving traffic during the recording stays
+//! `vehicle.parked`.
 
 use std::collections::BTreeMap;
 
@@ -107,8 +111,10 @@ impl TrafficField {
 
     /// For a tracklet whose heading is not resolved from motion: turns all its boxes by pi when
     /// the traffic beside it flows the other way, and labels its parked boxes stopped when it
-    /// stands in a running lane. Returns whether the boxes were turned. Resolved tracklets are
-    /// left alone.
+    /// stands in a running lane. A tracklet facing the way its body's shape says
+    /// (`heading_from_shape`) is turned only when it stands in a running lane (a queue faces the
+    /// way its lane flows; beside the lane a car may be parked either way). Returns whether the
+    /// boxes were turned. Resolved tracklets are left alone.
     pub fn orient(&self, track: &mut RefinedTrack) -> bool {
         if track.heading_resolved || track.boxes.is_empty() || self.cells.is_empty() {
             return false;
@@ -130,6 +136,9 @@ impl TrafficField {
         let Some((facing, in_lane)) = self.decide([cx, cy], axis, travelled_m) else {
             return false;
         };
+        if track.heading_from_shape && travelled_m.abs() < OWN_TRAVEL_MIN_M && !in_lane {
+            return false;
+        }
         let mut turned = false;
         for b in &mut track.boxes {
             turned |= face(b, facing, in_lane);
@@ -267,6 +276,7 @@ mod tests {
             aligned_instances: boxes.len(),
             instances: boxes.len(),
             heading_resolved: resolved,
+            heading_from_shape: false,
             boxes,
         }
     }
