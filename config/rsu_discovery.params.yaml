@@ -51,6 +51,8 @@
         flat_spread_m: 0.25  # A cell observation counts as flat when the 90th minus the 10th z percentile is below th...
         ground_tolerance_m: 0.2  # A point is ground when it lies less than this above the learned surface, metres
         half_extent_m: 80.0  # Half side of the square region the grid covers around the site origin, metres
+        island_neighbours: 8  # Islands: a cell with fewer other observed cells within smooth_radius_cells is judged against its nearest ones; no vehicle stands on an island; 0: none
+        island_search_m: 30.0  # How far the island test looks for a cell's nearest observed cells, metres
         low_quantile: 0.05  # Per-frame observation of a cell: this quantile of its points' z (0..1)
         max_slope: 0.08  # Largest road slope the smoothness check tolerates (rise over run)
         min_cell_points: 3  # Fewest points in a cell for an observation

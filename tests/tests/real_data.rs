@@ -203,8 +203,8 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
     );
 
     // What the default method reaches on these frames, held as a floor so a change that loses
-    // it fails here (issue 16's targets, not met yet: 80 % of the vehicles with >= 50 points,
-    // at most 1 false box per frame).
+    // it fails here (issue 16's targets: 80 % of the vehicles with >= 50 points, not met yet; at
+    // most 1 false box per frame, met since ground islands).
     let (matched, labeled) = ["50<=pts<150", "pts>=150"]
         .iter()
         .map(|k| &default_method["recall_bev_iou03_by_points"][k])
@@ -225,7 +225,7 @@ fn tumtraf_frames_import_with_exact_ground_truth_and_label_end_to_end() {
         "{matched} of {labeled} vehicles with >= 50 points found (was 3 of 4)"
     );
     assert!(
-        false_boxes <= 2.0,
-        "{false_boxes} false boxes per frame (was 2)"
+        false_boxes <= 1.0,
+        "{false_boxes} false boxes per frame (was 1)"
     );
 }

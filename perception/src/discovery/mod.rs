@@ -220,6 +220,10 @@ pub struct FrameStats {
     /// Clusters whose box passed the filter but showed the ground beneath it (the open-footprint
     /// check; a cluster judged at several scales counts at each).
     pub open_footprints: u32,
+    /// Clusters over a ground island (an island cell within their BEV bounds:
+    /// `GroundModel::island_within`, a flat top seen where no ground is, such as a hedge's), where
+    /// no vehicle stands; counted at each scale.
+    pub on_islands: u32,
 }
 
 /// BEV distance within which a point of an older window frame takes the motion of its nearest
@@ -435,11 +439,13 @@ impl Discoverer {
             origins: sensor_origins(frame),
             completed: Cell::new(0),
             open_footprints: Cell::new(0),
+            on_islands: Cell::new(0),
         };
         let pp = self.traversals.as_deref().map(|t| (t, &self.pp));
         let mut found = find_objects(&judge, pp, &mut stats);
         stats.completed = judge.completed.get();
         stats.open_footprints = judge.open_footprints.get();
+        stats.on_islands = judge.on_islands.get();
         reassemble(&judge, &mut found);
         let objects = discovered_objects(found, &agg, self.window.len() as u32, self.num_sensors);
         stats.objects = objects.len() as u32;
@@ -690,6 +696,8 @@ struct ClusterJudge<'a> {
     completed: Cell<u32>,
     /// Boxes rejected by the open-footprint check so far.
     open_footprints: Cell<u32>,
+    /// Clusters rejected for standing on a ground island so far.
+    on_islands: Cell<u32>,
 }
 
 impl ClusterJudge<'_> {
@@ -703,7 +711,7 @@ impl ClusterJudge<'_> {
     /// Fits one cluster's box (points `idx`) before the dimension filter: `Err(Discard)` for a
     /// see-through structure (its fragments must not come back at a finer scale), `Err(Retry)`
     /// for anything else that cannot be a vehicle (too few or too many points, a bounding box
-    /// larger than any vehicle's, no L-shape fit).
+    /// larger than any vehicle's, standing on a ground island, no L-shape fit).
     fn fit_box(&self, idx: &[u32]) -> Result<FittedBox, Verdict> {
         let f = &self.params.filter;
         if idx.len() < f.min_points || idx.len() > f.max_points {
@@ -723,6 +731,10 @@ impl ClusterJudge<'_> {
         }
         let n = idx.len() as f64;
         let g = self.ground_at(&[cx / n, cy / n, 0.0]);
+        if self.ground.island_within([lo[0], lo[1]], [hi[0], hi[1]]) {
+            self.on_islands.set(self.on_islands.get() + 1);
+            return Err(Verdict::Retry);
+        }
         // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
         // bounds are at most l + w on each side; the box spans ground to top.
         let side_limit = (f.max_length_m + f.max_width_m) as f32;

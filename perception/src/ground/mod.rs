@@ -10,6 +10,9 @@
 //!  model ─► smoothness check (cells far above their neighbourhood's median are not ground: parked
 //!           cars, shelters) ─► holes filled from neighbours, then from a robust plane fit
 //!  point is ground  ⇔  z − ground(x, y) < ground_tolerance_m   (bilinear interpolation of the grid)
+//! island cells: observed cells with too few observed cells around them, higher than their nearest
+//!   observed cells by more than the road's slope allows (the flat top of a hedge, a roof, a
+//!   gantry seen where no ground is): still ground for classification, but no vehicle stands there
 //! ```
 //!
 //! No height threshold is tied to a known ground plane: the only heights are relative to the learned
@@ -46,6 +49,15 @@ pub struct GroundParams {
     pub smooth_step_m: f32,
     /// Largest road slope the smoothness check tolerates (rise over run).
     pub max_slope: f32,
+    /// Islands: an observed cell with fewer than this many other observed cells within
+    /// `smooth_radius_cells` is judged against its nearest observed cells (at least this many)
+    /// instead, and is an island when higher than their lower quartile by more than
+    /// `smooth_step_m` plus `max_slope` times their median distance (no vehicle stands on it:
+    /// [`GroundModel::is_island`]); 0: no islands.
+    pub island_neighbours: u32,
+    /// How far the island test looks for a cell's nearest observed cells, metres; a cell with none
+    /// that near is no island (no evidence).
+    pub island_search_m: f32,
     /// A point is ground when it lies less than this above the learned surface, metres.
     pub ground_tolerance_m: f32,
     /// Frames before the learned model replaces the per-frame fallback.
@@ -68,6 +80,8 @@ impl Default for GroundParams {
             smooth_radius_cells: 4,
             smooth_step_m: 0.2,
             max_slope: 0.08,
+            island_neighbours: 8,
+            island_search_m: 30.0,
             ground_tolerance_m: 0.2,
             min_frames: 10,
             surface_every_frames: 10,
@@ -86,6 +100,7 @@ impl GroundParams {
         positive("flat_spread_m", f64::from(self.flat_spread_m))?;
         positive("smooth_step_m", f64::from(self.smooth_step_m))?;
         positive("ground_tolerance_m", f64::from(self.ground_tolerance_m))?;
+        positive("island_search_m", f64::from(self.island_search_m))?;
         in_range_open_min("low_quantile", f64::from(self.low_quantile), 0.0, 1.0)?;
         in_range_open_min("alpha_down", f64::from(self.alpha_down), 0.0, 1.0)?;
         in_range_open_min("alpha_up", f64::from(self.alpha_up), 0.0, 1.0)?;
@@ -131,6 +146,10 @@ pub struct GroundModel {
     /// The surface used for classification (raw heights after the smoothness check and hole filling).
     #[serde(skip)]
     surface: Vec<f32>,
+    /// Island cells of the raw heights (see [`GroundParams::island_neighbours`]), rebuilt with the
+    /// surface.
+    #[serde(skip)]
+    islands: Vec<bool>,
 }
 
 impl GroundModel {
@@ -144,6 +163,7 @@ impl GroundModel {
             raw_z: vec![f32::NAN; side * side],
             frames: 0,
             surface: Vec::new(),
+            islands: Vec::new(),
         })
     }
 
@@ -241,6 +261,7 @@ impl GroundModel {
             || self.frames.is_multiple_of(every)
         {
             self.surface = self.build_surface(&self.raw_z);
+            self.islands = self.find_islands(&self.raw_z);
         }
     }
 
@@ -336,6 +357,76 @@ impl GroundModel {
         out
     }
 
+    /// The island cells of `raw` (see [`GroundParams::island_neighbours`]).
+    fn find_islands(&self, raw: &[f32]) -> Vec<bool> {
+        let k = self.params.island_neighbours as usize;
+        let mut islands = vec![false; raw.len()];
+        if k == 0 {
+            return islands;
+        }
+        let side = self.side;
+        let cell = self.params.cell_m;
+        let support = window_reduce(
+            &raw.iter()
+                .map(|z| u32::from(!z.is_nan()))
+                .collect::<Vec<_>>(),
+            side,
+            self.params.smooth_radius_cells as usize,
+            |a, b| a + b,
+        );
+        let reach = (self.params.island_search_m / cell).floor() as usize;
+        let mut near: Vec<(f32, f32)> = Vec::new();
+        for (i, island) in islands.iter_mut().enumerate() {
+            // `support` counts the cell itself.
+            if raw[i].is_nan() || (support[i] as usize) > k {
+                continue;
+            }
+            nearest_observed(raw, side, (i % side, i / side), k, reach, &mut near);
+            if near.is_empty() {
+                continue;
+            }
+            let mut dist: Vec<f32> = near.iter().map(|&(d, _)| d).collect();
+            let mut z: Vec<f32> = near.iter().map(|&(_, z)| z).collect();
+            dist.sort_unstable_by(f32::total_cmp);
+            let median_m = dist[(dist.len() - 1) / 2] * cell;
+            let Some(ref_z) = lower_quartile_floor_rank_f32(&mut z) else {
+                continue;
+            };
+            *island = raw[i] - ref_z > self.params.smooth_step_m + self.params.max_slope * median_m;
+        }
+        islands
+    }
+
+    /// Whether the cell under a site-frame BEV position is an island: an observed flat patch
+    /// higher than the observed ground around it by more than the road's slope allows, with too
+    /// little observed around it to be judged by its neighbourhood (see
+    /// [`GroundParams::island_neighbours`]). No vehicle stands there. False outside the grid.
+    pub fn is_island(&self, x: f32, y: f32) -> bool {
+        self.cell_of(x, y)
+            .and_then(|c| self.islands.get(c).copied())
+            .unwrap_or(false)
+    }
+
+    /// Whether an island cell's centre lies in the BEV rectangle `[min, max]` (site frame).
+    pub fn island_within(&self, min: [f32; 2], max: [f32; 2]) -> bool {
+        if self.islands.is_empty() || !(min[0] <= max[0] && min[1] <= max[1]) {
+            return false;
+        }
+        let h = self.params.half_extent_m;
+        let c = self.params.cell_m;
+        let last = self.side as f32 - 1.0;
+        // Cells whose centre (k + 0.5) c - h is in [lo, hi].
+        let range = |lo: f32, hi: f32| {
+            let a = ((lo + h) / c - 0.5).ceil().clamp(0.0, last + 1.0) as usize;
+            let b = ((hi + h) / c - 0.5).floor().clamp(-1.0, last) as i64;
+            (a, b)
+        };
+        let (x0, x1) = range(min[0], max[0]);
+        let (y0, y1) = range(min[1], max[1]);
+        (y0 as i64..=y1)
+            .any(|y| (x0 as i64..=x1).any(|x| self.islands[y as usize * self.side + x as usize]))
+    }
+
     fn cell_centre(&self, cx: usize, cy: usize) -> (f32, f32) {
         let h = self.params.half_extent_m;
         let c = self.params.cell_m;
@@ -398,6 +489,7 @@ impl GroundModel {
             )));
         }
         m.surface = m.build_surface(&m.raw_z);
+        m.islands = m.find_islands(&m.raw_z);
         Ok(m)
     }
 }
@@ -443,6 +535,55 @@ fn window_reduce<T: Copy>(grid: &[T], side: usize, r: usize, f: impl Fn(T, T) ->
         .collect()
 }
 
+/// The observed cells of `raw` nearest to cell `at` other than itself, as (distance in cells,
+/// height): every cell within the distance of the `k`-th nearest (so ties at that distance are all
+/// in, and the set does not depend on the search order), or all found within `reach` cells (Chebyshev)
+/// when fewer. `out` is cleared first.
+fn nearest_observed(
+    raw: &[f32],
+    side: usize,
+    at: (usize, usize),
+    k: usize,
+    reach: usize,
+    out: &mut Vec<(f32, f32)>,
+) {
+    out.clear();
+    let (cx, cy) = (at.0 as i64, at.1 as i64);
+    let n = side as i64;
+    let mut kth = f32::INFINITY;
+    for ring in 1..=reach as i64 {
+        // Every cell within Euclidean `kth` is within Chebyshev `kth`: once the rings passed it,
+        // no nearer cell is left.
+        if ring as f32 > kth {
+            break;
+        }
+        for y in cy - ring..=cy + ring {
+            if !(0..n).contains(&y) {
+                continue;
+            }
+            let edge = y == cy - ring || y == cy + ring;
+            let step = if edge { 1 } else { 2 * ring as usize };
+            for x in (cx - ring..=cx + ring).step_by(step) {
+                if !(0..n).contains(&x) {
+                    continue;
+                }
+                let z = raw[(y * n + x) as usize];
+                if !z.is_nan() {
+                    let d = (((x - cx).pow(2) + (y - cy).pow(2)) as f32).sqrt();
+                    out.push((d, z));
+                }
+            }
+        }
+        if out.len() >= k {
+            let mut d: Vec<f32> = out.iter().map(|p| p.0).collect();
+            let (_, &mut v, _) = d.select_nth_unstable_by(k - 1, f32::total_cmp);
+            kth = v;
+        }
+    }
+    if out.len() >= k {
+        out.retain(|p| p.0 <= kth);
+    }
+}
 /// Least-squares plane z = a x + b y + c through the valid cell heights, `None` with fewer than 3.
 fn fit_plane(z: &[f32], side: usize, cell: f32, half: f32) -> Option<[f32; 3]> {
     let mut ata = nalgebra::Matrix3::<f64>::zeros();
@@ -609,6 +750,73 @@ mod tests {
             m.classify(&[[500.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0]]),
             vec![false, false]
         );
+    }
+
+    /// Ground rings as a pole-mounted LiDAR sees them far out (a ring of cells every 3 m of range,
+    /// on an 8 % slope), with one flat 3-cell patch 2.5 m above the road where no ring reaches:
+    /// the patch is an island, the sparse rings on the slope are not, and with the test off
+    /// nothing is.
+    #[test]
+    fn a_flat_patch_above_the_ground_around_it_is_an_island_but_sparse_rings_are_not() {
+        let params = GroundParams {
+            half_extent_m: 40.0,
+            ..GroundParams::default()
+        };
+        let road = |x: f32| 0.08 * x - 1.0;
+        let mut pts = Vec::new();
+        for ring in 0..20 {
+            let x = -30.0 + 3.0 * ring as f32 + 0.5;
+            for yi in -35..35 {
+                let y = yi as f32 + 0.5;
+                // Nothing seen in x [5, 20), y [0, 20): behind the patch.
+                if (5.0..20.0).contains(&x) && (0.0..20.0).contains(&y) {
+                    continue;
+                }
+                for k in 0..4 {
+                    pts.push([x + 0.1 * k as f32, y, road(x)]);
+                }
+            }
+        }
+        let patch = [(12.5_f32, 10.5_f32), (13.5, 10.5), (14.5, 10.5)];
+        for &(x, y) in &patch {
+            for k in 0..4 {
+                pts.push([x + 0.1 * k as f32, y, road(x) + 2.5]);
+            }
+        }
+        let on = GroundModel::from_single_frame(params.clone(), &pts).unwrap();
+        let off = GroundModel::from_single_frame(
+            GroundParams {
+                island_neighbours: 0,
+                ..params
+            },
+            &pts,
+        )
+        .unwrap();
+        for &(x, y) in &patch {
+            assert!(on.is_island(x, y), "({x}, {y})");
+            assert!(!off.is_island(x, y));
+        }
+        let mut rings = 0;
+        for ring in 0..20 {
+            for yi in -35..35 {
+                let (x, y) = (-30.0 + 3.0 * ring as f32 + 0.5, yi as f32 + 0.5);
+                if !((5.0..20.0).contains(&x) && (0.0..20.0).contains(&y)) {
+                    rings += usize::from(on.is_island(x, y));
+                }
+            }
+        }
+        assert_eq!(rings, 0, "no ring cell is an island");
+        assert!(on.island_within([12.0, 10.0], [13.0, 11.0]));
+        assert!(on.island_within([10.0, 8.0], [20.0, 12.0]));
+        assert!(
+            !on.island_within([10.0, 12.0], [20.0, 15.0]),
+            "beside the patch"
+        );
+        assert!(!off.island_within([10.0, 8.0], [20.0, 12.0]));
+        // The islands survive a save and a load.
+        let back = GroundModel::from_json(&on.to_json().unwrap()).unwrap();
+        assert!(back.is_island(13.5, 10.5));
+        assert!(!on.is_island(500.0, 0.0), "outside the grid");
     }
 
     /// The surface the direct way: every cell's whole neighbourhood gathered and selected, every
