@@ -731,10 +731,6 @@ impl ClusterJudge<'_> {
         }
         let n = idx.len() as f64;
         let g = self.ground_at(&[cx / n, cy / n, 0.0]);
-        if self.ground.island_within([lo[0], lo[1]], [hi[0], hi[1]]) {
-            self.on_islands.set(self.on_islands.get() + 1);
-            return Err(Verdict::Retry);
-        }
         // Cheap rejections before the heading search: a rotated l x w rectangle's axis-aligned
         // bounds are at most l + w on each side; the box spans ground to top.
         let side_limit = (f.max_length_m + f.max_width_m) as f32;
@@ -743,6 +739,11 @@ impl ClusterJudge<'_> {
             || hi[1] - lo[1] > side_limit
             || top_above_ground > f.max_height_m
         {
+            return Err(Verdict::Retry);
+        }
+        // After the size check: the cells looked at are those of a vehicle-sized rectangle.
+        if self.ground.island_within([lo[0], lo[1]], [hi[0], hi[1]]) {
+            self.on_islands.set(self.on_islands.get() + 1);
             return Err(Verdict::Retry);
         }
         let sol = &self.params.solidity;

@@ -13,7 +13,8 @@
 //!    (cabin_offset), at least `min_margin_m` either way ─► the larger gap is the bonnet: the front
 //! ```
 //!
-//! Assumes the tracklet's box spans the whole body (fitted to the aggregate of many views): against the cut-off end of a partly seen body the gap is meaningless, which is why boxes
+//! Assumes the tracklet's box spans the whole body (fitted to the aggregate of many views):
+//! against the cut-off end of a partly seen body the gap is meaningless, which is why boxes
 //! shorter than `min_length_m` are not judged. Fails on vehicles whose highest part is not the
 //! cabin or whose cabin is central (buses, trucks, tractors, vans with a roof box: boxes longer
 //! than `max_length_m` are not judged) and on cars with a boot as long as their bonnet (the
