@@ -39,6 +39,10 @@ pub struct DetectionBox {
     /// Number of LiDAR points inside the box, when known.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub num_pts: Option<u32>,
+    /// Fine class of a GT object (`car`, `van`, `truck`, `bus`, `tractor`, `trailer`, ...), when
+    /// the source knows it; `rsu eval` reports recall per category.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub category: Option<String>,
 }
 
 fn default_score() -> f64 {
@@ -206,6 +210,7 @@ mod tests {
                 attribute_name: String::new(),
                 track_id: None,
                 num_pts: None,
+                category: None,
             };
             assert!((b.yaw() - yaw).abs() < 1e-12);
         }

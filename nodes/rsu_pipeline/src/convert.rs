@@ -341,6 +341,7 @@ pub fn boxes_of_tracked(msg: &TrackedObjectArray) -> Vec<DetectionBox> {
                 attribute_name: o.attribute.clone(),
                 track_id: Some(o.track_id.to_string()),
                 num_pts: None,
+                category: None,
             }
         })
         .collect()

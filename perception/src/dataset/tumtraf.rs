@@ -474,6 +474,7 @@ pub fn ground_truth(
                             attribute_name: String::new(),
                             track_id: Some(uid.clone()),
                             num_pts,
+                            category: Some(class.to_ascii_lowercase()),
                         },
                     });
                 }
@@ -553,6 +554,7 @@ mod tests {
                 attribute_name: String::new(),
                 track_id: None,
                 num_pts: None,
+                category: None,
             },
         };
         let ms = 1_000_000;

@@ -429,6 +429,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: None,
             num_pts: None,
+            category: None,
         };
         let mut b = a.clone();
         b.rotation = DetectionBox::rotation_from_yaw(3.0 - std::f64::consts::PI);
@@ -451,6 +452,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: None,
             num_pts: None,
+            category: None,
         };
         let boxes = [mk(0.5), mk(0.9), mk(0.5), mk(0.1)];
         let refs: Vec<&DetectionBox> = boxes.iter().collect();

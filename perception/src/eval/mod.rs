@@ -156,6 +156,13 @@ pub struct EvalResult {
     /// BEV IoU recall per GT attribute (`"vehicle.moving"`, `"vehicle.parked"`,
     /// `"vehicle.stopped"`; GT without an attribute is in none).
     pub recall_bev_iou03_by_attribute: BTreeMap<String, BucketRecall>,
+    /// BEV IoU recall per GT category (`category`: `"bus"`, `"tractor"`, ...; GT without one is in
+    /// none).
+    #[serde(default)]
+    pub recall_bev_iou03_by_category: BTreeMap<String, BucketRecall>,
+    /// The same over GT with at least 50 points (`num_pts`), the bar for "should be found".
+    #[serde(default)]
+    pub recall_bev_iou03_by_category_min50pts: BTreeMap<String, BucketRecall>,
     /// In-range predictions not matched at BEV IoU >= the threshold, per GT sample (frame).
     #[serde(default)]
     pub false_boxes_bev_iou03_per_frame: f64,
@@ -413,6 +420,19 @@ fn attribute_recall(
     })
 }
 
+/// Recall of the GT with at least `min_pts` points (0: all, counted or not), grouped by category
+/// (GT without one is left out).
+fn category_recall(
+    gt_kept: &BTreeMap<&str, Vec<&DetectionBox>>,
+    matched: &BTreeMap<String, Vec<bool>>,
+    min_pts: u32,
+) -> BTreeMap<String, BucketRecall> {
+    grouped_recall(gt_kept, matched, BTreeMap::new(), |b| {
+        let enough = min_pts == 0 || b.num_pts.is_some_and(|n| n >= min_pts);
+        b.category.clone().filter(|_| enough)
+    })
+}
+
 fn check_box(side: &'static str, b: &DetectionBox, index: usize) -> Result<(), EvalError> {
     let non_finite = |field| EvalError::NonFinite {
         side,
@@ -615,6 +635,8 @@ pub fn evaluate(
         Some(b.translation[0].hypot(b.translation[1]))
     });
     let by_attribute = attribute_recall(&gt_kept, &bev);
+    let by_category = category_recall(&gt_kept, &bev, 0);
+    let by_category_50 = category_recall(&gt_kept, &bev, 50);
     // Frames: every GT sample (a sample without in-range GT still counts as a frame).
     let n_frames = gt.results.len();
     let n_false = preds.len() - n_bev; // one-to-one: a matched GT is a matched prediction
@@ -636,6 +658,8 @@ pub fn evaluate(
         recall_bev_iou03_by_points: by_points,
         recall_bev_iou03_by_range: by_range,
         recall_bev_iou03_by_attribute: by_attribute,
+        recall_bev_iou03_by_category: by_category,
+        recall_bev_iou03_by_category_min50pts: by_category_50,
         false_boxes_bev_iou03_per_frame: if n_frames == 0 {
             0.0
         } else {
@@ -709,6 +733,23 @@ pub fn table(r: &EvalResult) -> String {
             let _ = writeln!(s, "    recall BEV by {title:<6} {}", row.join("  "));
         }
     }
+    // Per category: all of it, and (in brackets) the part with at least 50 points.
+    let row: Vec<String> = r
+        .recall_bev_iou03_by_category
+        .iter()
+        .map(|(name, b)| {
+            let b50 = r.recall_bev_iou03_by_category_min50pts.get(name);
+            let (m50, n50) = b50.map_or((0, 0), |b| (b.n_matched, b.n_gt));
+            format!("{name} {}/{} ({m50}/{n50})", b.n_matched, b.n_gt)
+        })
+        .collect();
+    if !row.is_empty() {
+        let _ = writeln!(
+            s,
+            "    recall BEV by category (>= 50 pts) {}",
+            row.join("  ")
+        );
+    }
     let _ = writeln!(
         s,
         "  false boxes per frame (BEV IoU < 0.3) {:.2}",
@@ -753,6 +794,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: None,
             num_pts: None,
+            category: None,
         }
     }
 
@@ -954,6 +996,42 @@ mod tests {
         assert!((r.false_boxes_bev_iou03_per_frame - 0.5).abs() < 1e-12);
         assert!(
             table(&r).contains("recall BEV by points pts<20 1/1"),
+            "{}",
+            table(&r)
+        );
+    }
+
+    #[test]
+    fn recall_is_split_by_category_over_all_gt_and_over_gt_with_50_points() {
+        // Sample 100: a bus (60 points) and a tractor (10); sample 200: a tractor (200 points)
+        // and a box of no category.
+        let mut gt = scene();
+        let marks = [
+            (Some("bus"), Some(60)),
+            (Some("tractor"), Some(10)),
+            (Some("tractor"), Some(200)),
+            (None, Some(300)),
+        ];
+        for (b, (c, n)) in gt.results.values_mut().flatten().zip(marks) {
+            b.category = c.map(String::from);
+            b.num_pts = n;
+        }
+        // Found: the bus and the sparse tractor of sample 100; the dense tractor missed.
+        let pred = file(vec![
+            car("100", 5.0, 3.0, 0.2, 0.9),
+            car("100", -12.0, 7.0, 1.7, 0.8),
+        ]);
+        let r = evaluate(&gt, &pred, &EvalConfig::default()).unwrap();
+        let n = |m: &BTreeMap<String, BucketRecall>, k: &str| (m[k].n_matched, m[k].n_gt);
+        let all = &r.recall_bev_iou03_by_category;
+        assert_eq!(all.len(), 2, "{all:?}");
+        assert_eq!(n(all, "bus"), (1, 1));
+        assert_eq!(n(all, "tractor"), (1, 2));
+        let dense = &r.recall_bev_iou03_by_category_min50pts;
+        assert_eq!(n(dense, "bus"), (1, 1));
+        assert_eq!(n(dense, "tractor"), (0, 1));
+        assert!(
+            table(&r).contains("bus 1/1 (1/1)  tractor 1/2 (0/1)"),
             "{}",
             table(&r)
         );

@@ -405,6 +405,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: Some(id.into()),
             num_pts: None,
+            category: None,
         }
     }
 

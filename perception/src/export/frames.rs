@@ -471,6 +471,7 @@ mod tests {
                     attribute_name: String::new(),
                     track_id: None,
                     num_pts: None,
+                    category: None,
                 })
                 .collect();
             f.results.insert(token, boxes);

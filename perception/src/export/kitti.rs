@@ -118,6 +118,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: None,
             num_pts: None,
+            category: None,
         }
     }
 

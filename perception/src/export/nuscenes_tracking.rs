@@ -117,6 +117,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: track.map(str::to_owned),
             num_pts: None,
+            category: None,
         };
         f.results.insert("100".into(), vec![b(Some("7")), b(None)]);
         f.results.insert("200".into(), Vec::new());

@@ -299,6 +299,7 @@ mod tests {
                     attribute_name: "vehicle.moving".into(),
                     track_id: Some((*t).into()),
                     num_pts: Some(42),
+                    category: None,
                 })
                 .collect();
             f.results.insert(token, boxes);

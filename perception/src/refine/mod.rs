@@ -575,6 +575,7 @@ impl RefinedBox {
             attribute_name: self.motion.attribute_name().to_string(),
             track_id: Some(self.track_id.to_string()),
             num_pts: None,
+            category: None,
         }
     }
 }

@@ -296,6 +296,7 @@ pub fn discovery_box(stamp_ns: i64, o: &DiscoveredObject) -> DetectionBox {
         attribute_name: String::new(),
         track_id: None,
         num_pts: None,
+        category: None,
     }
 }
 
@@ -321,6 +322,7 @@ pub fn track_box(stamp_ns: i64, o: &TrackOutput, stationary_speed_mps: f64) -> D
         .to_string(),
         track_id: Some(o.id.to_string()),
         num_pts: None,
+        category: None,
     }
 }
 

@@ -169,6 +169,7 @@ impl ObjectState {
             attribute_name: self.attribute_name().to_string(),
             track_id: Some(self.track_id.to_string()),
             num_pts: Some(self.num_pts),
+            category: Some(self.kind.name().to_string()),
         }
     }
 }

@@ -299,6 +299,10 @@ pub struct LaneSpec {
     pub spawn_per_min: f64,
     /// Relative weights of the classes spawned on this lane.
     pub mix: Vec<MixEntry>,
+    /// Gap a queued road user leaves to the one ahead, metres (overrides the class's driver; real
+    /// queues of buses and trucks stand 1-3 m apart).
+    #[serde(default)]
+    pub standstill_gap_m: Option<f64>,
 }
 
 fn default_turn_radius() -> f64 {
@@ -474,6 +478,14 @@ impl Scenario {
             }
             if l.turn_radius_m < 0.5 {
                 return Err(bad(format!("lanes[{i}].turn_radius_m"), "must be >= 0.5"));
+            }
+            if l.standstill_gap_m
+                .is_some_and(|g| !(0.5..=10.0).contains(&g))
+            {
+                return Err(bad(
+                    format!("lanes[{i}].standstill_gap_m"),
+                    "must be in 0.5..=10",
+                ));
             }
             if l.mix.is_empty() || l.mix.iter().any(|m| m.weight <= 0.0) {
                 return Err(bad(

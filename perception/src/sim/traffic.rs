@@ -448,6 +448,7 @@ impl Traffic {
         let a = &self.agents[i];
         let lane = &self.lanes[a.lane];
         let (a_max, b, headway, s0, _, _) = driver(a.class);
+        let s0 = lane.spec.standstill_gap_m.unwrap_or(s0);
         let v = a.v_mps;
         let v0 = a
             .v0_mps
@@ -502,6 +503,7 @@ impl Traffic {
             }
         }
         let (_, _, _, s0, cap, (f_lo, f_hi)) = driver(class);
+        let s0 = lane.spec.standstill_gap_m.unwrap_or(s0);
         let factor = f_lo + (f_hi - f_lo) * self.rng.r#gen::<f64>();
         let v0 = (lane.spec.speed_mps.min(cap) * factor).min(15.0);
         let start = lane.path.point_at(0.0);
@@ -596,6 +598,11 @@ mod tests {
     }
 
     fn one_lane(stop: Option<f64>) -> Scenario {
+        one_lane_with(stop, "")
+    }
+
+    /// One lane, stopped at a red light at `stop`, with `extra` lane keys (`key: value,`).
+    fn one_lane_with(stop: Option<f64>, extra: &str) -> Scenario {
         let text = format!(
             r#"
 name: t
@@ -604,7 +611,7 @@ sensors:
 signals:
   - {{name: s, cycle_s: 1000, green_s: 0, amber_s: 0}}
 lanes:
-  - {{name: l, points_m: [[0, 0], [200, 0]], speed_mps: 13, {}
+  - {{name: l, points_m: [[0, 0], [200, 0]], speed_mps: 13, {} {extra}
      spawn_per_min: 30, mix: [{{class: car, weight: 1}}, {{class: semi, weight: 1}}]}}
 "#,
             stop.map(|s| format!("stop_at_m: {s}, signal: s,"))
@@ -635,6 +642,36 @@ lanes:
         }
     }
 
+    /// Gaps between the stopped road users of a queue at a red light.
+    fn queue_gaps(scenario: &Scenario) -> Vec<f64> {
+        let mut t = Traffic::new(scenario, ChaCha8Rng::seed_from_u64(3), 1);
+        t.advance(120.0);
+        let mut fronts: Vec<(f64, f64)> = t
+            .agents
+            .iter()
+            .filter(|a| a.v_mps < 0.05)
+            .map(|a| (a.s_front_m, a.length_m))
+            .collect();
+        fronts.sort_by(|a, b| b.0.total_cmp(&a.0));
+        fronts
+            .windows(2)
+            .map(|w| w[0].0 - w[0].1 - w[1].0)
+            .collect()
+    }
+
+    #[test]
+    fn a_lane_sets_the_gap_its_queue_stands_at() {
+        let class_gaps = queue_gaps(&one_lane(Some(100.0)));
+        let tight = queue_gaps(&one_lane_with(Some(100.0), "standstill_gap_m: 1.2,"));
+        assert!(
+            class_gaps.len() >= 3 && tight.len() >= 3,
+            "{class_gaps:?} {tight:?}"
+        );
+        // Cars stand 2 m apart and semis 3 m by their drivers; the lane's 1.2 m overrides both.
+        assert!(class_gaps.iter().all(|&g| g > 1.9), "{class_gaps:?}");
+        assert!(tight.iter().all(|&g| (1.1..1.5).contains(&g)), "{tight:?}");
+    }
+
     /// True when two yaw-rotated rectangles overlap (separating axis test).
     fn rects_overlap(a: ([f64; 2], f64, f64, f64), b: ([f64; 2], f64, f64, f64)) -> bool {
         let axes = [
@@ -656,8 +693,17 @@ lanes:
 
     #[test]
     fn road_users_of_crossing_lanes_never_overlap_in_shipped_scenarios() {
-        for (name, _) in crate::sim::BUILTIN_SCENARIOS {
-            let scenario = Scenario::load(name).unwrap();
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios");
+        let mut files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "yaml"))
+            .collect();
+        files.sort();
+        assert!(files.len() >= 5, "{files:?}");
+        for file in files {
+            let name = file.display().to_string();
+            let scenario = Scenario::load(&name).unwrap();
             let mut t = Traffic::new(&scenario, ChaCha8Rng::seed_from_u64(11), 1);
             let mut worst = 0usize;
             let mut moving = 0usize;

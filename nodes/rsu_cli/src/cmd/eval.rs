@@ -197,6 +197,7 @@ mod tests {
                     attribute_name: String::new(),
                     track_id: Some(format!("t{i}")),
                     num_pts: Some(50),
+                    category: None,
                 });
         }
         f

@@ -99,6 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
                             .into(),
                         track_id: None,
                         num_pts: None,
+                        category: None,
                     }
                 })
                 .collect();

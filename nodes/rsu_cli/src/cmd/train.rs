@@ -357,6 +357,7 @@ mod tests {
             attribute_name: String::new(),
             track_id: None,
             num_pts,
+            category: None,
         };
         assert!(trainable(&b(VEHICLE, 0.5, None), 0.1));
         assert!(!trainable(&b(VEHICLE, 0.05, None), 0.1));
