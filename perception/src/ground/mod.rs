@@ -7,8 +7,9 @@
 //! ```text
 //!  frame points ─► per cell: low percentile z, spread ─► update cell height (fast down, slow up,
 //!                                                        only from flat observations)
-//!  model ─► smoothness check (cells far above their neighbourhood's median are not ground: parked
-//!           cars, shelters) ─► holes filled from neighbours, then from a robust plane fit
+//!  model ─► smoothness check (cells far above the lower quartile of their neighbourhood, within 4
+//!           and within 15 cells, are not ground: parked cars, shelters, a lane of queued roofs)
+//!           ─► holes filled from neighbours, then from a robust plane fit
 //!  point is ground  ⇔  z − ground(x, y) < ground_tolerance_m   (bilinear interpolation of the grid)
 //! island cells: observed cells with too few observed cells around them, higher than their nearest
 //!   observed cells by more than the road's slope allows (the flat top of a hedge, a roof, a
@@ -44,8 +45,13 @@ pub struct GroundParams {
     pub alpha_up: f32,
     /// Neighbourhood radius of the smoothness check, cells.
     pub smooth_radius_cells: u32,
-    /// A cell higher than its neighbourhood median by more than this plus `max_slope` times the
-    /// distance is not ground, metres.
+    /// Radius of the wide smoothness check, cells (0: none): a cell is also judged against the
+    /// lower quartile of this larger neighbourhood, so that a patch wider than the narrow
+    /// neighbourhood whose ground is never seen (a lane of queued buses, the roofs that pass
+    /// where a tilted sensor's beams never reach the road) is not taken for ground.
+    pub smooth_wide_radius_cells: u32,
+    /// A cell higher than its neighbourhood's lower quartile by more than this plus `max_slope`
+    /// times half the neighbourhood's radius is not ground, metres.
     pub smooth_step_m: f32,
     /// Largest road slope the smoothness check tolerates (rise over run).
     pub max_slope: f32,
@@ -78,6 +84,7 @@ impl Default for GroundParams {
             alpha_down: 0.5,
             alpha_up: 0.02,
             smooth_radius_cells: 4,
+            smooth_wide_radius_cells: 15,
             smooth_step_m: 0.2,
             max_slope: 0.08,
             island_neighbours: 8,
@@ -283,41 +290,12 @@ impl GroundModel {
         // The neighbourhood of a cell: the cells within `r` of it on the grid, row by row.
         let rows = |c: usize| window(c, r, side);
         let mut valid: Vec<f32> = raw.to_vec();
-        // Reject cells far above their neighbourhood's median (objects that never moved).
-        let allowed = self.params.smooth_step_m + self.params.max_slope * 0.5 * (r as f32) * cell;
-        // A cell within `allowed` of its neighbourhood's lowest height is within it of any higher
-        // reference (rounding is monotonic): most cells skip the selection below.
-        let lowest = window_reduce(
-            &raw.iter()
-                .map(|&z| if z.is_nan() { f32::INFINITY } else { z })
-                .collect::<Vec<_>>(),
-            side,
-            r,
-            f32::min,
-        );
-        let mut neigh = Vec::with_capacity((2 * r + 1) * (2 * r + 1));
-        for cy in 0..side {
-            for cx in 0..side {
-                let z = raw[cy * side + cx];
-                if z.is_nan() || z - lowest[cy * side + cx] <= allowed {
-                    continue;
-                }
-                neigh.clear();
-                for y in rows(cy) {
-                    neigh.extend(
-                        raw[y * side + rows(cx).start..y * side + rows(cx).end]
-                            .iter()
-                            .filter(|v| !v.is_nan()),
-                    );
-                }
-                // The low half of the neighbourhood: robust to objects covering up to half of it.
-                let Some(ref_z) = lower_quartile_floor_rank_f32(&mut neigh) else {
-                    continue;
-                };
-                if z - ref_z > allowed {
-                    valid[cy * side + cx] = f32::NAN;
-                }
-            }
+        // Reject cells far above their neighbourhood's lower quartile (objects that never moved),
+        // in the narrow neighbourhood and in the wide one.
+        self.reject_above_neighbourhood(raw, r, &mut valid);
+        let wide = self.params.smooth_wide_radius_cells as usize;
+        if wide > r {
+            self.reject_above_neighbourhood(raw, wide, &mut valid);
         }
         // Plane fallback for cells no valid neighbour reaches.
         let plane = fit_plane(&valid, side, cell, self.params.half_extent_m);
@@ -355,6 +333,51 @@ impl GroundModel {
             }
         }
         out
+    }
+
+    /// Marks in `valid` (as NaN) the observed cells of `raw` higher than the lower quartile of
+    /// their neighbourhood within `r` cells by more than `smooth_step_m` plus `max_slope` times
+    /// half the radius (a uniform slope at `max_slope` stays within that).
+    fn reject_above_neighbourhood(&self, raw: &[f32], r: usize, valid: &mut [f32]) {
+        let side = self.side;
+        let cell = self.params.cell_m;
+        let rows = |c: usize| window(c, r, side);
+        let allowed = self.params.smooth_step_m + self.params.max_slope * 0.5 * (r as f32) * cell;
+        // A cell within `allowed` of its neighbourhood's lowest height is within it of any higher
+        // reference (rounding is monotonic): most cells skip the selection below.
+        let lowest = window_reduce(
+            &raw.iter()
+                .map(|&z| if z.is_nan() { f32::INFINITY } else { z })
+                .collect::<Vec<_>>(),
+            side,
+            r,
+            f32::min,
+        );
+        let mut neigh = Vec::with_capacity((2 * r + 1).min(side).pow(2));
+        for cy in 0..side {
+            for cx in 0..side {
+                let z = raw[cy * side + cx];
+                if z.is_nan() || z - lowest[cy * side + cx] <= allowed {
+                    continue;
+                }
+                neigh.clear();
+                for y in rows(cy) {
+                    neigh.extend(
+                        raw[y * side + rows(cx).start..y * side + rows(cx).end]
+                            .iter()
+                            .filter(|v| !v.is_nan()),
+                    );
+                }
+                // The low quarter of the neighbourhood: robust to objects covering up to three
+                // quarters of its observed cells.
+                let Some(ref_z) = lower_quartile_floor_rank_f32(&mut neigh) else {
+                    continue;
+                };
+                if z - ref_z > allowed {
+                    valid[cy * side + cx] = f32::NAN;
+                }
+            }
+        }
     }
 
     /// The island cells of `raw` (see [`GroundParams::island_neighbours`]).
@@ -824,7 +847,7 @@ mod tests {
     fn reference_surface(m: &GroundModel, raw: &[f32]) -> Vec<f32> {
         let side = m.side as i64;
         let r = i64::from(m.params.smooth_radius_cells);
-        let neighbours = |grid: &[f32], cx: i64, cy: i64| -> Vec<f32> {
+        let neighbours = |grid: &[f32], cx: i64, cy: i64, r: i64| -> Vec<f32> {
             let mut out = Vec::new();
             for y in cy - r..=cy + r {
                 for x in cx - r..=cx + r {
@@ -838,19 +861,23 @@ mod tests {
             }
             out
         };
-        let allowed =
-            m.params.smooth_step_m + m.params.max_slope * 0.5 * (r as f32) * m.params.cell_m;
         let mut valid = raw.to_vec();
-        for cy in 0..side {
-            for cx in 0..side {
-                let z = raw[(cy * side + cx) as usize];
-                if z.is_nan() {
-                    continue;
-                }
-                let mut n = neighbours(raw, cx, cy);
-                n.sort_by(f32::total_cmp);
-                if z - n[(n.len() - 1) / 4] > allowed {
-                    valid[(cy * side + cx) as usize] = f32::NAN;
+        let wide = i64::from(m.params.smooth_wide_radius_cells);
+        let radii = if wide > r { vec![r, wide] } else { vec![r] };
+        for radius in radii {
+            let allowed = m.params.smooth_step_m
+                + m.params.max_slope * 0.5 * (radius as f32) * m.params.cell_m;
+            for cy in 0..side {
+                for cx in 0..side {
+                    let z = raw[(cy * side + cx) as usize];
+                    if z.is_nan() {
+                        continue;
+                    }
+                    let mut n = neighbours(raw, cx, cy, radius);
+                    n.sort_by(f32::total_cmp);
+                    if z - n[(n.len() - 1) / 4] > allowed {
+                        valid[(cy * side + cx) as usize] = f32::NAN;
+                    }
                 }
             }
         }
@@ -860,7 +887,7 @@ mod tests {
             for cx in 0..side {
                 let i = (cy * side + cx) as usize;
                 if valid[i].is_nan() {
-                    let n = neighbours(&valid, cx, cy);
+                    let n = neighbours(&valid, cx, cy, r);
                     out[i] = if n.is_empty() {
                         let (x, y) = m.cell_centre(cx as usize, cy as usize);
                         plane.map_or(0.0, |[a, b, c]| a * x + b * y + c)
@@ -871,6 +898,59 @@ mod tests {
             }
         }
         out
+    }
+
+    /// A road at z = 0.03 x whose west part (a 12 x 10 m patch) is never seen, only the roofs
+    /// (3 m up) of the buses queued or passing there, observed road around it.
+    fn queued_roofs() -> (GroundModel, Vec<f32>, impl Fn(f32, f32) -> bool) {
+        let m = GroundModel::new(GroundParams {
+            half_extent_m: 20.0,
+            ..GroundParams::default()
+        })
+        .unwrap();
+        let in_patch = |x: f32, y: f32| (-14.0..-2.0).contains(&x) && (-5.0..5.0).contains(&y);
+        let raw = (0..m.side * m.side)
+            .map(|i| {
+                let (x, y) = m.cell_centre(i % m.side, i / m.side);
+                0.03 * x + if in_patch(x, y) { 3.0 } else { 0.0 }
+            })
+            .collect();
+        (m, raw, in_patch)
+    }
+
+    #[test]
+    fn a_patch_of_roofs_wider_than_the_narrow_neighbourhood_is_not_ground() {
+        let (m, raw, in_patch) = queued_roofs();
+        let off = GroundModel::new(GroundParams {
+            smooth_wide_radius_cells: 0,
+            ..m.params.clone()
+        })
+        .unwrap();
+        // Judged at 4 cells only, the patch's inner cells see roofs around them and stay ground.
+        let err = |surface: &[f32]| -> f32 {
+            (0..m.side * m.side)
+                .filter(|&i| {
+                    let (x, y) = m.cell_centre(i % m.side, i / m.side);
+                    in_patch(x, y)
+                })
+                .map(|i| {
+                    let (x, _) = m.cell_centre(i % m.side, i / m.side);
+                    (surface[i] - 0.03 * x).abs()
+                })
+                .fold(0.0, f32::max)
+        };
+        assert!(err(&off.build_surface(&raw)) > 2.5);
+        // The wide check rejects them, and the holes are filled from the road around (its mean
+        // within 4 cells, off by the slope over the one-sided offset at the patch's edge).
+        let on = m.build_surface(&raw);
+        assert!(err(&on) < 0.15, "{}", err(&on));
+        // The road stays as observed.
+        for (i, (&r, &s)) in raw.iter().zip(&on).enumerate() {
+            let (x, y) = m.cell_centre(i % m.side, i / m.side);
+            if !in_patch(x, y) {
+                assert_eq!(r, s, "road cell at ({x}, {y})");
+            }
+        }
     }
 
     #[test]
