@@ -43,6 +43,12 @@ pub struct DetectionBox {
     /// the source knows it; `rsu eval` reports recall per category.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub category: Option<String>,
+    /// What a label's heading (not modulo pi) rests on, when its writer says: `motion` (the
+    /// object's own travel), `shape` (its body), `traffic` (the lane it stands in or the traffic
+    /// beside it) or `none` (only the box's axis: the heading may be reversed). `rsu eval`
+    /// reports the orientation error per source.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub heading_source: Option<String>,
 }
 
 fn default_score() -> f64 {
@@ -211,6 +217,7 @@ mod tests {
                 track_id: None,
                 num_pts: None,
                 category: None,
+                heading_source: None,
             };
             assert!((b.yaw() - yaw).abs() < 1e-12);
         }

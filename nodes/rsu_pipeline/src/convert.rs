@@ -342,6 +342,7 @@ pub fn boxes_of_tracked(msg: &TrackedObjectArray) -> Vec<DetectionBox> {
                 track_id: Some(o.track_id.to_string()),
                 num_pts: None,
                 category: None,
+                heading_source: None,
             }
         })
         .collect()

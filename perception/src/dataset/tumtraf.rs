@@ -475,6 +475,7 @@ pub fn ground_truth(
                             track_id: Some(uid.clone()),
                             num_pts,
                             category: Some(class.to_ascii_lowercase()),
+                            heading_source: None,
                         },
                     });
                 }
@@ -555,6 +556,7 @@ mod tests {
                 track_id: None,
                 num_pts: None,
                 category: None,
+                heading_source: None,
             },
         };
         let ms = 1_000_000;

@@ -400,6 +400,7 @@ impl V2xSim {
                         track_id: Some(a.instance_token.clone()),
                         num_pts: a.num_lidar_pts.and_then(|n| u32::try_from(n).ok()),
                         category: Some(cat.name.clone()),
+                        heading_source: None,
                     },
                 });
             }

@@ -38,6 +38,8 @@ pub(crate) struct MetricData {
     pub moving_sums: [f64; 4],
     /// The same sums over the true positives whose GT is `vehicle.parked`.
     pub parked_sums: [f64; 4],
+    /// The same sums over the true positives of each prediction `heading_source`.
+    pub by_heading_source: BTreeMap<String, [f64; 4]>,
 }
 
 impl MetricData {
@@ -53,6 +55,7 @@ impl MetricData {
             attr_err: vec![1.0; NELEM],
             moving_sums: [0.0; 4],
             parked_sums: [0.0; 4],
+            by_heading_source: BTreeMap::new(),
         }
     }
 
@@ -217,6 +220,7 @@ pub(crate) fn accumulate(
     let mut match_conf = Vec::new();
     let mut moving_sums = [0.0; 4];
     let mut parked_sums = [0.0; 4];
+    let mut by_heading_source: BTreeMap<String, [f64; 4]> = BTreeMap::new();
 
     for ind in match_order(preds) {
         let pred = preds[ind];
@@ -254,7 +258,11 @@ pub(crate) fn accumulate(
                     PARKED_ATTRIBUTE => Some(&mut parked_sums),
                     _ => None,
                 };
-                if let Some(sums) = subset {
+                let source = pred
+                    .heading_source
+                    .as_ref()
+                    .map(|k| by_heading_source.entry(k.clone()).or_default());
+                for sums in subset.into_iter().chain(source) {
                     sums[0] += 1.0;
                     sums[1] += center_distance(g, pred);
                     sums[2] += 1.0 - scale_iou(g, pred);
@@ -310,6 +318,7 @@ pub(crate) fn accumulate(
         confidence,
         moving_sums,
         parked_sums,
+        by_heading_source,
     }
 }
 
@@ -430,6 +439,7 @@ mod tests {
             track_id: None,
             num_pts: None,
             category: None,
+            heading_source: None,
         };
         let mut b = a.clone();
         b.rotation = DetectionBox::rotation_from_yaw(3.0 - std::f64::consts::PI);
@@ -453,6 +463,7 @@ mod tests {
             track_id: None,
             num_pts: None,
             category: None,
+            heading_source: None,
         };
         let boxes = [mk(0.5), mk(0.9), mk(0.5), mk(0.1)];
         let refs: Vec<&DetectionBox> = boxes.iter().collect();

@@ -177,6 +177,10 @@ pub struct EvalResult {
     /// heading cannot come from motion.
     #[serde(default)]
     pub parked: MovingErrors,
+    /// The same per prediction `heading_source` (`motion`, `shape`, `traffic`, `none`; boxes
+    /// without one are left out): how far each source's headings can be trusted.
+    #[serde(default)]
+    pub by_heading_source: BTreeMap<String, MovingErrors>,
     /// GT boxes (any class) whose `sample_token` differs from the key they are listed under.
     #[serde(default)]
     pub n_gt_token_mismatch: usize,
@@ -622,6 +626,11 @@ pub fn evaluate(
     };
     let moving = means(md.moving_sums);
     let parked = means(md.parked_sums);
+    let by_heading_source = md
+        .by_heading_source
+        .iter()
+        .map(|(k, v)| (k.clone(), means(*v)))
+        .collect();
 
     let bev = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::bev_iou);
     let full = iou_matches(&gt_kept, &preds, cfg.iou_threshold, iou::iou_3d);
@@ -669,6 +678,7 @@ pub fn evaluate(
         n_pred: preds.len(),
         moving,
         parked,
+        by_heading_source,
         n_gt_token_mismatch: audit.gt_token_mismatch,
         n_pred_token_mismatch: audit.pred_token_mismatch,
         n_pred_samples_not_in_gt: audit.pred_samples_not_in_gt,
@@ -767,6 +777,13 @@ pub fn table(r: &EvalResult) -> String {
         "  parked GT ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
         p.n_tp, p.ate_m, p.ase, p.aoe_rad
     );
+    for (source, e) in &r.by_heading_source {
+        let _ = writeln!(
+            s,
+            "  heading from {source:<8} ({} TP): ATE {:.4} m  ASE {:.4}  AOE {:.4} rad   (plain means)",
+            e.n_tp, e.ate_m, e.ase, e.aoe_rad
+        );
+    }
     let _ = writeln!(
         s,
         "  sample tokens: {} GT / {} prediction boxes under another key; {} prediction samples ({} boxes) not in GT",
@@ -795,6 +812,7 @@ mod tests {
             track_id: None,
             num_pts: None,
             category: None,
+            heading_source: None,
         }
     }
 
@@ -1032,6 +1050,41 @@ mod tests {
         assert_eq!(n(dense, "tractor"), (0, 1));
         assert!(
             table(&r).contains("bus 1/1 (1/1)  tractor 1/2 (0/1)"),
+            "{}",
+            table(&r)
+        );
+    }
+
+    #[test]
+    fn orientation_errors_are_split_by_the_predictions_heading_source() {
+        let gt = scene();
+        // Sample 100: one box from motion (right way), one from the traffic turned round;
+        // sample 200: one with no source, one missed.
+        let mut pred = file(vec![
+            car("100", 5.0, 3.0, 0.2, 0.9),
+            car("100", -12.0, 7.0, 1.7 + std::f64::consts::PI, 0.8),
+            car("200", 20.0, -4.0, -2.9, 0.7),
+        ]);
+        for (b, source) in pred
+            .results
+            .values_mut()
+            .flatten()
+            .zip(["motion", "traffic"])
+        {
+            b.heading_source = Some(source.into());
+        }
+        let r = evaluate(&gt, &pred, &EvalConfig::default()).unwrap();
+        let h = &r.by_heading_source;
+        assert_eq!(h.keys().collect::<Vec<_>>(), ["motion", "traffic"]);
+        assert_eq!((h["motion"].n_tp, h["traffic"].n_tp), (1, 1));
+        assert!(h["motion"].aoe_rad < 1e-9, "{:?}", h["motion"]);
+        assert!(
+            (h["traffic"].aoe_rad - std::f64::consts::PI).abs() < 1e-9,
+            "{:?}",
+            h["traffic"]
+        );
+        assert!(
+            table(&r).contains("heading from traffic  (1 TP)"),
             "{}",
             table(&r)
         );

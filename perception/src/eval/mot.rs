@@ -406,6 +406,7 @@ mod tests {
             track_id: Some(id.into()),
             num_pts: None,
             category: None,
+            heading_source: None,
         }
     }
 

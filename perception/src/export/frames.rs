@@ -472,6 +472,7 @@ mod tests {
                     track_id: None,
                     num_pts: None,
                     category: None,
+                    heading_source: None,
                 })
                 .collect();
             f.results.insert(token, boxes);

@@ -119,6 +119,7 @@ mod tests {
             track_id: None,
             num_pts: None,
             category: None,
+            heading_source: None,
         }
     }
 

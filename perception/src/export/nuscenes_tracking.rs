@@ -118,6 +118,7 @@ mod tests {
             track_id: track.map(str::to_owned),
             num_pts: None,
             category: None,
+            heading_source: None,
         };
         f.results.insert("100".into(), vec![b(Some("7")), b(None)]);
         f.results.insert("200".into(), Vec::new());

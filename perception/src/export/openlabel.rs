@@ -300,6 +300,7 @@ mod tests {
                     track_id: Some((*t).into()),
                     num_pts: Some(42),
                     category: None,
+                    heading_source: None,
                 })
                 .collect();
             f.results.insert(token, boxes);

@@ -531,6 +531,31 @@ impl MotionState {
     }
 }
 
+/// What a refined box's heading (not modulo pi) rests on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum HeadingSource {
+    /// The object's own travel: sustained motion, or at least `OWN_TRAVEL_MIN_M` along its axis.
+    Motion,
+    /// The body's shape ([`RefineParams::shape_heading`]).
+    Shape,
+    /// The traffic: the running lane it stands in, or the traffic beside it ([`TrafficField`]).
+    Traffic,
+    /// Nothing but the box's axis: the heading may be the reverse one.
+    Unresolved,
+}
+
+impl HeadingSource {
+    /// The name written to labels (`motion`, `shape`, `traffic`, `none`).
+    pub fn name(self) -> &'static str {
+        match self {
+            HeadingSource::Motion => "motion",
+            HeadingSource::Shape => "shape",
+            HeadingSource::Traffic => "traffic",
+            HeadingSource::Unresolved => "none",
+        }
+    }
+}
+
 /// One refined box (a label).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RefinedBox {
@@ -559,6 +584,8 @@ pub struct RefinedBox {
     pub interpolated: bool,
     /// Moving, stopped or parked (the label's nuScenes attribute).
     pub motion: MotionState,
+    /// What the heading rests on.
+    pub heading_source: HeadingSource,
 }
 
 impl RefinedBox {
@@ -576,6 +603,7 @@ impl RefinedBox {
             track_id: Some(self.track_id.to_string()),
             num_pts: None,
             category: None,
+            heading_source: Some(self.heading_source.name().to_string()),
         }
     }
 }

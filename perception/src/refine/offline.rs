@@ -17,8 +17,8 @@ use super::shape_heading::cabin_offset;
 use super::theil_sen::theil_sen_xy;
 use super::traffic::TrafficField;
 use super::{
-    AlignTarget, FrameObjects, MotionState, RefineError, RefineParams, RefinedBox, RefinedTrack,
-    VelocitySource, tracklet_score,
+    AlignTarget, FrameObjects, HeadingSource, MotionState, RefineError, RefineParams, RefinedBox,
+    RefinedTrack, VelocitySource, tracklet_score,
 };
 
 /// Nanoseconds per second.
@@ -774,6 +774,13 @@ fn refined_track(
 ) -> RefinedTrack {
     let instances = alignment.aligned.len();
     let n_aligned = alignment.aligned.iter().filter(|a| **a).count();
+    let heading_source = if heading.resolved {
+        HeadingSource::Motion
+    } else if heading_from_shape {
+        HeadingSource::Shape
+    } else {
+        HeadingSource::Unresolved
+    };
     let score = tracklet_score(
         t.score,
         t.hits,
@@ -805,6 +812,7 @@ fn refined_track(
                     heading.has_moved,
                     params.stationary_speed_mps,
                 ),
+                heading_source,
             })
         })
         .collect();

@@ -55,7 +55,7 @@ use super::icp::{BevTarget, icp_bev};
 use super::instances::{Instance, InstanceBounds, OwnExtents, bev_of, instance_box_pose};
 use super::theil_sen::theil_sen_xy;
 use super::traffic::TrafficField;
-use super::{MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
+use super::{HeadingSource, MotionState, RefineError, RefineParams, RefinedBox, tracklet_score};
 
 /// Nanoseconds per second.
 const NS_PER_S: f64 = 1e9;
@@ -256,6 +256,16 @@ fn fit_track(
     fit_aggregate(points, &FaceParams::of(p), p.online_heading_points, bounds)
 }
 
+/// The heading source of an online box before the traffic is asked: the tracker's motion once it
+/// resolved the heading from it, else nothing.
+fn resolved_source(resolved: bool) -> HeadingSource {
+    if resolved {
+        HeadingSource::Motion
+    } else {
+        HeadingSource::Unresolved
+    }
+}
+
 /// One track's step of a frame: its next state (`None`: no state yet) and its box, if any.
 fn step_track(
     p: &RefineParams,
@@ -301,6 +311,7 @@ fn step_track(
                     track.moved,
                     p.stationary_speed_mps,
                 ),
+                heading_source: resolved_source(resolved),
             })
         });
         return (track, refined);
@@ -457,6 +468,7 @@ fn step_track(
         num_points: inst.num_points,
         interpolated: false,
         motion: MotionState::classify(kalman_speed_mps, track.moved, p.stationary_speed_mps),
+        heading_source: resolved_source(o.heading_resolved),
     };
     (Some(track), Some(refined))
 }

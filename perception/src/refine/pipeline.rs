@@ -11,7 +11,8 @@ use crate::track::{Detection, TrackOutput, Tracker, TrackerParams, Tracklet};
 use super::offline::refine_tracklets;
 use super::traffic::TrafficField;
 use super::{
-    FrameObjects, MotionState, OnlineRefiner, RefineError, RefineParams, RefinedBox, RefinedTrack,
+    FrameObjects, HeadingSource, MotionState, OnlineRefiner, RefineError, RefineParams, RefinedBox,
+    RefinedTrack,
 };
 
 /// Which stages a [`Labeler`] runs after the tracker.
@@ -297,6 +298,7 @@ pub fn discovery_box(stamp_ns: i64, o: &DiscoveredObject) -> DetectionBox {
         track_id: None,
         num_pts: None,
         category: None,
+        heading_source: Some(HeadingSource::Unresolved.name().to_string()),
     }
 }
 
@@ -323,6 +325,9 @@ pub fn track_box(stamp_ns: i64, o: &TrackOutput, stationary_speed_mps: f64) -> D
         track_id: Some(o.id.to_string()),
         num_pts: None,
         category: None,
+        // The tracker's messages carry no heading source: the labels of the tracked and online
+        // methods come from them, so they carry none either.
+        heading_source: None,
     }
 }
 
@@ -374,7 +379,10 @@ where
                 .iter()
                 .map(|o| track_box(frame.stamp_ns, o, params.refine.stationary_speed_mps)),
         );
-        online_boxes.extend(out.online.iter().map(|b| b.detection_box()));
+        online_boxes.extend(out.online.iter().map(|b| DetectionBox {
+            heading_source: None, // as `track_box`
+            ..b.detection_box()
+        }));
         tracklets.extend(out.finished);
         offline_tracks.extend(out.offline);
         stamps_ns.push(frame.stamp_ns);

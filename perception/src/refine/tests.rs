@@ -1141,6 +1141,13 @@ fn a_parked_car_faces_the_way_its_shape_says_against_the_traffic_beside_it() {
             wrap_pi(b.yaw_rad - std::f64::consts::PI).abs() < 0.1,
             "{b:?}"
         );
+        assert_eq!(b.heading_source, HeadingSource::Shape);
+    }
+    // The traffic's own boxes rest on their motion.
+    let moving = tracks.iter().filter(|t| t.heading_resolved);
+    assert!(moving.clone().count() > 0);
+    for b in moving.flat_map(|t| &t.boxes) {
+        assert_eq!(b.heading_source, HeadingSource::Motion);
     }
 }
 

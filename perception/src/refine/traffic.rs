@@ -20,7 +20,7 @@ use std::collections::BTreeMap;
 
 use crate::geom::angle::wrap_pi;
 
-use super::{MotionState, RefinedBox, RefinedTrack};
+use super::{HeadingSource, MotionState, RefinedBox, RefinedTrack};
 
 /// Grid cell, metres.
 const CELL_M: f64 = 1.0;
@@ -139,9 +139,10 @@ impl TrafficField {
         if track.heading_from_shape && travelled_m.abs() < OWN_TRAVEL_MIN_M && !in_lane {
             return false;
         }
+        let source = source_of(travelled_m);
         let mut turned = false;
         for b in &mut track.boxes {
-            turned |= face(b, facing, in_lane);
+            turned |= face(b, facing, in_lane, source);
         }
         turned
     }
@@ -158,7 +159,7 @@ impl TrafficField {
     /// the box was turned.
     pub fn orient_box(&self, b: &mut RefinedBox, travelled_m: f64) -> bool {
         match self.decide([b.centre_m[0], b.centre_m[1]], b.yaw_rad, travelled_m) {
-            Some((facing, in_lane)) => face(b, facing, in_lane),
+            Some((facing, in_lane)) => face(b, facing, in_lane, source_of(travelled_m)),
             None => false,
         }
     }
@@ -252,7 +253,20 @@ impl TrafficField {
 
 /// Turns `b` to face `facing` (within pi/2), and makes it stopped if parked `in_lane`; returns
 /// whether it was turned.
-fn face(b: &mut RefinedBox, facing: f64, in_lane: bool) -> bool {
+/// What a direction [`TrafficField::decide`] gave rests on: the object's own travel when it went
+/// `OWN_TRAVEL_MIN_M` or more along its axis, else the traffic.
+fn source_of(travelled_m: f64) -> HeadingSource {
+    if travelled_m.abs() >= OWN_TRAVEL_MIN_M {
+        HeadingSource::Motion
+    } else {
+        HeadingSource::Traffic
+    }
+}
+
+/// Turns `b` to face `facing` (modulo its axis), labels a parked box stopped when it stands in a
+/// running lane, and records what its heading now rests on; returns whether it was turned.
+fn face(b: &mut RefinedBox, facing: f64, in_lane: bool, source: HeadingSource) -> bool {
+    b.heading_source = source;
     let turn = wrap_pi(b.yaw_rad - facing).abs() > std::f64::consts::FRAC_PI_2;
     if turn {
         b.yaw_rad = wrap_pi(b.yaw_rad + std::f64::consts::PI);
@@ -295,6 +309,7 @@ mod tests {
             num_points: 100,
             interpolated: false,
             motion,
+            heading_source: HeadingSource::Unresolved,
         }
     }
 
@@ -334,6 +349,7 @@ mod tests {
                 "{b:?}"
             );
             assert_eq!(b.motion, MotionState::Parked);
+            assert_eq!(b.heading_source, HeadingSource::Traffic);
         }
         // Already facing the traffic's way: unchanged.
         assert!(!field.orient(&mut t));
@@ -354,6 +370,7 @@ mod tests {
                 "{b:?}"
             );
             assert_eq!(b.motion, MotionState::Stopped);
+            assert_eq!(b.heading_source, HeadingSource::Traffic);
         }
     }
 

@@ -170,6 +170,7 @@ impl ObjectState {
             track_id: Some(self.track_id.to_string()),
             num_pts: Some(self.num_pts),
             category: Some(self.kind.name().to_string()),
+            heading_source: None,
         }
     }
 }

@@ -198,6 +198,7 @@ mod tests {
                     track_id: Some(format!("t{i}")),
                     num_pts: Some(50),
                     category: None,
+                    heading_source: None,
                 });
         }
         f

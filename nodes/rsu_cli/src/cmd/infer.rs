@@ -100,6 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<Summary> {
                         track_id: None,
                         num_pts: None,
                         category: None,
+                        heading_source: None,
                     }
                 })
                 .collect();

@@ -358,6 +358,7 @@ mod tests {
             track_id: None,
             num_pts,
             category: None,
+            heading_source: None,
         };
         assert!(trainable(&b(VEHICLE, 0.5, None), 0.1));
         assert!(!trainable(&b(VEHICLE, 0.05, None), 0.1));
