@@ -1,5 +1,6 @@
 //! End-to-end tests of `rsu label` (and `rsu render`) on bags the simulator writes: labels for
-//! every frame, byte-identical reruns, damaged and incomplete bags, and the start-up errors.
+//! every frame, byte-identical reruns, damaged and incomplete bags, the start-up errors, and the
+//! queues of heavy vehicles of `config/scenarios/truck_queue.yaml`.
 
 #![allow(clippy::unwrap_used)] // test helpers: a failed unwrap is a failed test
 
@@ -7,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use rsu_bag::{BagReader, BagWriter, ReadFilter, WriterOptions};
-use rsu_perception::eval::{EvalConfig, evaluate};
+use rsu_perception::eval::{EvalConfig, EvalResult, evaluate};
 use rsu_perception::labels::DetectionFile;
 
 /// Simulator seed of these tests.
@@ -631,4 +632,79 @@ fn a_site_memory_is_written_loaded_and_a_bad_one_is_named() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains("--site-memory"), "{stderr}");
     assert!(!out.join("labels.json").exists());
+}
+
+/// `rsu label` (default method) of `sim`'s bag into `out`, evaluated against its ground truth.
+fn label_and_evaluate(sim: &Path, out: &Path, extra: &[&str]) -> EvalResult {
+    ok(&label(&sim.join("bag"), out, extra));
+    let labels = DetectionFile::read(&out.join("labels.json")).unwrap();
+    let gt = DetectionFile::read(&sim.join("gt.json")).unwrap();
+    evaluate(&gt, &labels, &EvalConfig::default()).unwrap()
+}
+
+/// Recall over the GT with at least 50 points: all of it, and the buses'.
+fn dense_recall(r: &EvalResult) -> (f64, f64) {
+    let dense: Vec<_> = r
+        .recall_bev_iou03_by_points
+        .iter()
+        .filter(|(k, _)| k.as_str() == "50<=pts<150" || k.as_str() == "pts>=150")
+        .map(|(_, b)| *b)
+        .collect();
+    let matched: usize = dense.iter().map(|b| b.n_matched).sum();
+    let total: usize = dense.iter().map(|b| b.n_gt).sum();
+    let bus = r.recall_bev_iou03_by_category_min50pts["bus"];
+    assert!(
+        total > 500 && bus.n_gt > 100,
+        "{total} GT, {} buses",
+        bus.n_gt
+    );
+    (matched as f64 / total as f64, bus.recall)
+}
+
+#[test]
+fn queued_buses_and_trucks_are_found_where_the_road_beneath_them_is_never_seen() {
+    // config/scenarios/truck_queue.yaml (issue 16, dense queues): buses, trucks and semis queued
+    // 1.5 m apart beside each other, a tilted sensor that never sees the side arm's road.
+    let dir = tempfile::tempdir().unwrap();
+    let sim = dir.path().join("sim");
+    let scenario =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/truck_queue.yaml");
+    ok(&rsu(&[
+        "simulate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--duration-s",
+        "20",
+        "--seed",
+        SEED,
+        "--out",
+        sim.to_str().unwrap(),
+    ]));
+    let on = label_and_evaluate(&sim, &dir.path().join("on"), &[]);
+    let (all_on, bus_on) = dense_recall(&on);
+    // Measured: 95.2 % of the vehicles with >= 50 points, 98.6 % of the buses (README, wide
+    // smoothness check); the floors leave room for noise, not for the roofs taken for ground.
+    assert!(
+        all_on >= 0.93,
+        "recall of vehicles with >= 50 points {all_on}"
+    );
+    assert!(bus_on >= 0.95, "recall of buses with >= 50 points {bus_on}");
+    // The ground model's wide smoothness check is what finds them: without it the side arm's
+    // ground is learned on the roofs (measured 91.1 % / 93.0 %).
+    let params = dir.path().join("narrow.params.yaml");
+    std::fs::write(
+        &params,
+        "/**:\n  ros__parameters:\n    discovery:\n      ground: {smooth_wide_radius_cells: 0}\n",
+    )
+    .unwrap();
+    let off = label_and_evaluate(
+        &sim,
+        &dir.path().join("off"),
+        &["--params-file", params.to_str().unwrap()],
+    );
+    let (all_off, bus_off) = dense_recall(&off);
+    assert!(
+        all_off < all_on && bus_off < bus_on,
+        "narrow check only: {all_off} / {bus_off}, with the wide one: {all_on} / {bus_on}"
+    );
 }

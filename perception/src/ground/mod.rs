@@ -357,7 +357,11 @@ impl GroundModel {
         for cy in 0..side {
             for cx in 0..side {
                 let z = raw[cy * side + cx];
-                if z.is_nan() || z - lowest[cy * side + cx] <= allowed {
+                // Unobserved, rejected already (by a pass at another radius), or near the lowest.
+                if z.is_nan()
+                    || valid[cy * side + cx].is_nan()
+                    || z - lowest[cy * side + cx] <= allowed
+                {
                     continue;
                 }
                 neigh.clear();
